@@ -45,7 +45,7 @@ class LaneMLP(nn.Sequential):
         sizes = [n_in] + [hidden] * depth
         layers: list[nn.Module] = []
         for a, b in zip(sizes[:-1], sizes[1:]):
-            layers += [LaneLinear(generators, a, b), nn.ReLU()]
+            layers += [LaneLinear(generators, a, b), nn.ReLU(inplace=True)]
         layers.append(LaneLinear(generators, sizes[-1], n_out))
         super().__init__(*layers)
 

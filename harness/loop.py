@@ -19,6 +19,7 @@ from agents import AGENTS
 from harness import checkpoint, policy, store
 from harness.config import config_hash
 from harness.env import Env
+from harness.malloc import keep_freed_memory
 from harness.replay import Replay
 
 EVAL_SEED_OFFSET = 1_000_000  # the evaluation env of seed s is seeded with s + offset
@@ -95,6 +96,7 @@ class RunGroup:
     """The state of a training run group, with everything a checkpoint needs in one place."""
 
     def __init__(self, spec: GroupSpec, report: Callable[[Progress], None]) -> None:
+        keep_freed_memory()
         self.spec, self.report, self.cfg = spec, report, spec.config
         cfg, seeds = self.cfg, spec.seeds
         self.n = len(seeds)
