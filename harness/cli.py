@@ -242,6 +242,23 @@ def report(
 
 
 @app.command()
+def export(
+    directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/dmc5")],
+    dest: Annotated[Path, typer.Argument(help="where to copy them, e.g. reports/dmc5-100k")],
+) -> None:
+    """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit);
+    checkpoints, policies and recordings stay behind. Safe to repeat as more runs finish."""
+    if not list((directory / "runs").glob("agent=*/task=*/seed=*")):
+        raise UserError(f"no runs under {directory} (expected {directory}/runs/agent=*/task=*/seed=*)")
+    if dest.resolve() == directory.resolve():
+        raise UserError(f"{dest} is the results folder itself; give another folder")
+    copied, left = store.export_done(directory, dest)
+    size = sum(f.stat().st_size for run in copied for f in run.iterdir()) / 1e6
+    console.print(f"copied {len(copied)} done runs ({size:.1f} MB) to {dest}; left out {len(left)} not done",
+                  soft_wrap=True)
+
+
+@app.command()
 def bench(
     task: Annotated[str, typer.Option(help="the task both sides train on")] = "cartpole-swingup",
     steps: Annotated[int, typer.Option(help="timed environment steps per measurement (whole episodes)")] = 2000,

@@ -9,6 +9,7 @@ an uninterrupted one.
 import contextlib
 import time
 from collections.abc import Callable
+from datetime import datetime, timezone
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -156,18 +157,26 @@ class RunGroup:
         return self.elapsed + time.perf_counter() - self.t0
 
     def write_configs(self) -> None:
+        """config.json per seed; `starts` keeps every (re)start's step, commit and machine, so a run
+        that was resumed elsewhere or on newer code says so."""
         spec, cfg = self.spec, self.cfg
+        start = {"step": self.step, "time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                 "git_commit": store.git_commit(), "machine": store.machine(),
+                 "torch_threads": torch.get_num_threads()}
         for seed in spec.seeds:
-            store.write_json(spec.run_dir(seed) / "config.json", {
+            path = spec.run_dir(seed) / "config.json"
+            starts = (store.read_json(path) or {}).get("starts", []) if self.step else []
+            store.write_json(path, {
                 "suite": spec.suite, "agent": spec.agent, "task": spec.task, "seed": seed,
                 "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
-                "versions": store.versions(), "git_commit": store.git_commit(), "device": spec.device,
+                "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
                 "protocol": {
                     "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],
                     "eval_action": "deterministic (tanh of the mean for SAC, no noise for TD3/DDPG)",
                     "eval_env_seed": seed + EVAL_SEED_OFFSET, "steps": "environment control steps",
                     "time_limit": "truncation, bootstrapped",
                 },
+                "starts": [*starts, start],
             })
 
     def persist(self, state: str, note: str | None = None) -> None:

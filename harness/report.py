@@ -72,10 +72,16 @@ def read_runs(directory: Path) -> pd.DataFrame:
     for run in runs:
         agent, task, seed = (part.split("=", 1)[1] for part in run.parts[-3:])
         st = store.read_json(run / "status.json") or {}
-        cfg = (store.read_json(run / "config.json") or {}).get("config", {})
+        meta = store.read_json(run / "config.json") or {}
+        cfg = meta.get("config", {})
+        # Runs written before config.json kept its `starts` know only their latest commit.
+        starts = meta.get("starts") or [{"git_commit": meta.get("git_commit"), "machine": {}}]
         rows.append({"agent": agent, "task": task, "seed": int(seed), "state": st.get("state", "unknown"),
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
-                     "reason": st.get("reason", "")})
+                     "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
+                     "device": meta.get("device", ""),
+                     "commits": " ".join(dict.fromkeys((s["git_commit"] or "?")[:8] for s in starts)),
+                     "cpus": "; ".join(dict.fromkeys(s["machine"].get("cpu", "?") for s in starts))})
     return pd.DataFrame(rows)
 
 
@@ -522,6 +528,28 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
     return out
 
 
+def compute_section(runs: pd.DataFrame, evals: pd.DataFrame) -> list[str]:
+    """Wall time and throughput per run group, from the evaluations' cumulative wall clock."""
+    wall = evals.groupby(["agent", "task", "seed"])["wall_time_s"].max().rename("wall").reset_index()
+    cells = runs.merge(wall, on=["agent", "task", "seed"])
+    rows, total = [], 0.0
+    groups = cells.groupby(["agent", "task"])
+    for agent, task in sorted(groups.groups, key=lambda key: (ordered(cells["agent"]).index(key[0]), key[1])):
+        g = groups.get_group((agent, task))
+        # The seeds of a cell train as one group, so the group's wall time is its slowest seed's.
+        hours = g["wall"].max() / 3600
+        total += hours
+        steps_per_s = g["step"].sum() / (hours * 3600) if hours > 0 else np.nan
+        rows.append([agent, task, len(g), f"{g['step'].min():,}", fmt(hours, 2), fmt(steps_per_s, 0),
+                     " ".join(sorted(set(g["precision"]))), " ".join(dict.fromkeys(" ".join(g["commits"]).split())),
+                     "; ".join(sorted(set(g["cpus"])))])
+    return ["## Compute", "",
+            f"Wall time of each run group (its seeds train together), training and evaluation included, summed "
+            f"over the stretches of a resumed run: {total:.1f} h in all. Steps/s counts every seed's environment "
+            "steps. Commits and CPUs list every start of the group's runs.", "",
+            md_table(["agent", "task", "seeds", "step", "hours", "steps/s", "precision", "commits", "CPU"], rows), ""]
+
+
 def credits_section() -> list[str]:
     lic = reference.licenses()
     rows = [[r.label, r.source, r.license] for r in lic.itertuples()]
@@ -586,6 +614,8 @@ def write_report(directory: Path, out: Path, band: str = "ci", per_seed: bool = 
                "Solid: the critic's Q at each evaluation episode's first state under the evaluation action; dashed: "
                "the discounted return that episode then earned. Solid above dashed means overestimation. SAC's soft "
                "Q also counts future entropy bonuses, so part of its gap is by definition.", ""]
+    if not evals.empty:
+        md += compute_section(runs, evals)
     md += credits_section()
     for name, table in written.items():
         table.to_csv(tables / f"{name}.csv", index=False)

@@ -127,6 +127,10 @@ def _init_worker(q: "mp.Queue") -> None:
 
 def run_group(spec: GroupSpec) -> str | None:
     """Train one group in a worker; returns None, or the error that ended it."""
+    if STOP.is_set():
+        # The pool hands groups to its workers before they start, so a stop can come after this
+        # group left the driver: it must not start (its runs stay as they are, pending).
+        return None
     log = store.log_path(spec.root, spec.suite, spec.agent, spec.task)
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "a", buffering=1) as f:

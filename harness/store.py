@@ -11,6 +11,8 @@ os.replace, so a reader (or a crash) sees the old file or the new one, never hal
 import glob
 import json
 import os
+import platform
+import shutil
 import subprocess
 import tempfile
 from collections.abc import Callable
@@ -110,6 +112,17 @@ def versions() -> dict:
     return out
 
 
+def machine() -> dict:
+    """Where a run (or a resumed stretch of it) trained: host, CPU model and cores."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"host": platform.node(), "cpu": cpu, "cores": os.cpu_count()}
+
+
 def git_commit() -> str | None:
     """The harness's own commit (with '+dirty' for uncommitted changes), or None outside git."""
     here = Path(__file__).resolve().parent
@@ -120,6 +133,25 @@ def git_commit() -> str | None:
     except (OSError, subprocess.CalledProcessError):
         return None
     return commit + ("+dirty" if dirty else "")
+
+
+RESULT_FILES = ("config.json", "status.json", "evals.parquet", "train.parquet")
+
+
+def export_done(root: Path, dest: Path) -> tuple[list[Path], list[Path]]:
+    """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
+    policies and recordings behind: what a results commit needs. Returns (copied, not done) runs."""
+    copied, left = [], []
+    for run in sorted((Path(root) / "runs").glob("agent=*/task=*/seed=*")):
+        if (read_json(run / "status.json") or {}).get("state") != "done":
+            left.append(run)
+            continue
+        target = Path(dest) / run.relative_to(root)
+        target.mkdir(parents=True, exist_ok=True)
+        for name in RESULT_FILES:
+            shutil.copy2(run / name, target / name)
+        copied.append(target)
+    return copied, left
 
 
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:

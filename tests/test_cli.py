@@ -1,6 +1,7 @@
 """The command line end to end, in real processes, on a tiny slice of the smoke suite."""
 
 import json
+import shutil
 import subprocess
 
 import pandas as pd
@@ -69,6 +70,26 @@ def test_status_lists_every_run(tiny_run):
     out, _ = tiny_run
     result = harness("status", str(out / "smoke"))
     assert result.returncode == 0 and "4 done" in result.stdout
+
+
+def test_export_copies_done_runs_results_only(tiny_run, tmp_path):
+    out, _ = tiny_run
+    suite_dir = tmp_path / "smoke"
+    shutil.copytree(out / "smoke", suite_dir)
+    unfinished = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
+    store.write_status(unfinished, "pending", 200)
+    dest = tmp_path / "committed"
+
+    result = harness("export", str(suite_dir), str(dest))
+    assert result.returncode == 0, result.stderr
+    assert "copied 3 done runs" in result.stdout and "left out 1 not done" in result.stdout
+    copied = sorted(p.relative_to(dest) for p in dest.rglob("*") if p.is_file())
+    assert len(copied) == 3 * 4 and {p.name for p in copied} == set(store.RESULT_FILES)
+    assert not (dest / unfinished.relative_to(suite_dir)).exists()
+    run = store.run_dir(tmp_path, "smoke", "td3", "cartpole-swingup", 0)
+    pd.testing.assert_frame_equal(pd.read_parquet(dest / run.relative_to(suite_dir) / "evals.parquet"),
+                                  pd.read_parquet(run / "evals.parquet"))
+    assert harness("export", str(tmp_path / "nothing"), str(dest)).returncode == 2
 
 
 def test_dry_run_writes_nothing(tmp_path):

@@ -78,6 +78,10 @@ def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference):
     for resumed, uninterrupted in zip(evals(tmp_path), reference):
         pd.testing.assert_frame_equal(resumed, uninterrupted, check_exact=True)
     assert not list((tmp_path / "smoke" / "checkpoints").iterdir())
+    # Both stretches of the run are on record, the second starting where the checkpoint was.
+    starts = store.read_json(runs(tmp_path)[0] / "config.json")["starts"]
+    assert [s["step"] > 0 for s in starts] == [False, True]
+    assert all(s["git_commit"] and s["machine"]["cores"] and s["torch_threads"] == 1 for s in starts)
 
 
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
@@ -101,6 +105,22 @@ def test_ctrl_c_or_sigterm_checkpoints_and_leaves_runs_resumable(tmp_path, refer
     assert result.returncode == 0, result.stdout + result.stderr
     for resumed, uninterrupted in zip(evals(tmp_path), reference):
         pd.testing.assert_frame_equal(resumed, uninterrupted, check_exact=True)
+
+
+def test_a_stop_starts_none_of_the_queued_groups(tmp_path):
+    # One worker, two groups: the pool has already handed td3's group to the worker's queue.
+    two_groups = [a if a != "sac" else "sac,td3" for a in RUN]
+    proc = subprocess.Popen(harness_cmd(*two_groups, "--out", str(tmp_path)), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    wait_for_checkpoint(tmp_path, proc, 300)
+    os.kill(proc.pid, signal.SIGTERM)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, output
+    for seed in (0, 1):
+        td3 = store.run_dir(tmp_path, "smoke", "td3", "cartpole-swingup", seed)
+        assert not (td3 / "evals.parquet").exists(), output
+        assert store.read_json(td3 / "status.json")["step"] == 0
+    assert "td3/cartpole-swingup: eval" not in output
 
 
 def test_second_process_never_trains_a_locked_run(tmp_path):

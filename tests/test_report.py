@@ -153,6 +153,14 @@ def test_report_says_which_runs_are_unfinished(made):
     assert "| sac | cartpole-swingup | 4 | 500,000 / 500,000 |" in text  # the seeds column
 
 
+def test_compute_table_gives_each_groups_wall_time_and_throughput(made):
+    # wall_time_s = step / 1e4, so a group that reached 500k took 50 s; seeds' steps add up.
+    text = made[1].read_text()
+    assert "| sac | cartpole-swingup | 4 | 500,000 | 0.01 | 40000 |" in text
+    assert "| td3 | reacher-easy | 4 | 300,000 | 0.01 | 36000 |" in text
+    assert "| td3 | cartpole-swingup | 3 | 500,000 | 0.01 | 30000 |" in text  # seed 3 never started
+
+
 def test_cli_report_defaults_to_reports_suite(suite, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = CliRunner().invoke(app, ["report", str(suite), "--reps", "50", "--band", "std", "--per-seed"])
