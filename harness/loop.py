@@ -9,8 +9,8 @@ an uninterrupted one.
 import contextlib
 import time
 from collections.abc import Callable
-from datetime import datetime, timezone
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np

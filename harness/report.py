@@ -533,8 +533,8 @@ def compute_section(runs: pd.DataFrame, evals: pd.DataFrame) -> list[str]:
     wall = evals.groupby(["agent", "task", "seed"])["wall_time_s"].max().rename("wall").reset_index()
     cells = runs.merge(wall, on=["agent", "task", "seed"])
     rows, total = [], 0.0
-    groups = cells.groupby(["agent", "task"])
-    for agent, task in sorted(groups.groups, key=lambda key: (ordered(cells["agent"]).index(key[0]), key[1])):
+    groups, order = cells.groupby(["agent", "task"]), ordered(cells["agent"])
+    for agent, task in sorted(groups.groups, key=lambda key: (order.index(key[0]), key[1])):
         g = groups.get_group((agent, task))
         # The seeds of a cell train as one group, so the group's wall time is its slowest seed's.
         hours = g["wall"].max() / 3600
