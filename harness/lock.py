@@ -48,7 +48,7 @@ def acquire(run: Path) -> dict | None:
     path.parent.mkdir(parents=True, exist_ok=True)
     mine = _me()
     try:
-        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)  # os.open's default, 0o777, makes it executable
     except FileExistsError:
         owner = holder(run)
         if owner is not None and (owner["host"], owner["pid"]) != (mine["host"], mine["pid"]):

@@ -131,6 +131,7 @@ def test_second_process_never_trains_a_locked_run(tmp_path):
         assert second.returncode == 0
         assert "0 run groups to train" in " ".join(second.stdout.split())
         assert second.stdout.count(f"being trained by pid {proc.pid}") == 2
+        assert all((run / lock.NAME).stat().st_mode & 0o111 == 0 for run in runs(tmp_path))
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
