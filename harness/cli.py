@@ -168,9 +168,7 @@ def list_() -> None:
 @app.command()
 def status(directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/dmc5")]) -> None:
     """Done, running, failed and pending runs, with each one's last evaluation return."""
-    runs = sorted((directory / "runs").glob("agent=*/task=*/seed=*"))
-    if not runs:
-        raise UserError(f"no runs under {directory} (expected {directory}/runs/agent=*/task=*/seed=*)")
+    runs = store.run_dirs(directory)
     table = Table()
     for col in ("agent", "task", "seed", "state", "step", "last eval", "note"):
         table.add_column(col)
@@ -208,8 +206,7 @@ def record(
         raise UserError(f"--episodes must be positive, got {episodes}")
     if out is not None and out.suffix != ".rrd":
         raise UserError(f"--out must name a .rrd file, got {out}")
-    if not (directory / "runs").is_dir():
-        raise UserError(f"no runs under {directory} (expected {directory}/runs/agent=*/task=*/seed=*)")
+    store.run_dirs(directory)
     n = rec.parse_step(step)
     if compare:
         if agent is not None:
@@ -248,8 +245,6 @@ def export(
 ) -> None:
     """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit);
     checkpoints, policies and recordings stay behind. Safe to repeat as more runs finish."""
-    if not list((directory / "runs").glob("agent=*/task=*/seed=*")):
-        raise UserError(f"no runs under {directory} (expected {directory}/runs/agent=*/task=*/seed=*)")
     if dest.resolve() == directory.resolve():
         raise UserError(f"{dest} is the results folder itself; give another folder")
     copied, left = store.export_done(directory, dest)

@@ -65,11 +65,8 @@ def fmt(x: float, digits: int = 1) -> str:
 
 def read_runs(directory: Path) -> pd.DataFrame:
     """One row per run folder: state, step and reason from status.json, planned steps from config.json."""
-    runs = sorted((Path(directory) / "runs").glob("agent=*/task=*/seed=*"))
-    if not runs:
-        raise UserError(f"no runs under {directory} (expected {directory}/runs/agent=*/task=*/seed=*)")
     rows = []
-    for run in runs:
+    for run in store.run_dirs(directory):
         agent, task, seed = (part.split("=", 1)[1] for part in run.parts[-3:])
         st = store.read_json(run / "status.json") or {}
         meta = store.read_json(run / "config.json") or {}

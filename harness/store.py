@@ -24,6 +24,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from harness.errors import UserError
+
 KEYS = [("agent", pa.string()), ("task", pa.string()), ("seed", pa.int64())]
 EVAL_SCHEMA = pa.schema(KEYS + [
     ("step", pa.int64()),
@@ -135,6 +137,14 @@ def git_commit() -> str | None:
     return commit + ("+dirty" if dirty else "")
 
 
+def run_dirs(root: Path) -> list[Path]:
+    """Every run folder under a suite's results folder; a UserError where there are none."""
+    runs = sorted((Path(root) / "runs").glob("agent=*/task=*/seed=*"))
+    if not runs:
+        raise UserError(f"no runs under {root} (expected {root}/runs/agent=*/task=*/seed=*)")
+    return runs
+
+
 RESULT_FILES = ("config.json", "status.json", "evals.parquet", "train.parquet")
 
 
@@ -142,7 +152,7 @@ def export_done(root: Path, dest: Path) -> tuple[list[Path], list[Path]]:
     """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
     policies and recordings behind: what a results commit needs. Returns (copied, not done) runs."""
     copied, left = [], []
-    for run in sorted((Path(root) / "runs").glob("agent=*/task=*/seed=*")):
+    for run in run_dirs(root):
         if (read_json(run / "status.json") or {}).get("state") != "done":
             left.append(run)
             continue
