@@ -47,10 +47,12 @@ class Board:
 
 
 class Relay:
-    """Stands in for the local pool's queue inside a Ray task: forwards progress to the board."""
+    """A Ray task's channel to the driver: forwards progress to the board and brings back the
+    driver's stop request."""
 
     def __init__(self, board: "ray.actor.ActorHandle") -> None:
         self.board = board
+        self.stop_requested = False
 
     def put(self, p: LoopProgress) -> None:
         try:
@@ -59,8 +61,10 @@ class Relay:
             # The driver is gone (the board lives on its node): like a local worker whose parent
             # died, stop writing files that the next `harness run` will own.
             os._exit(1)
-        if stop:
-            scheduler.STOP.set()
+        self.stop_requested = self.stop_requested or stop
+
+    def should_stop(self) -> bool:
+        return self.stop_requested
 
 
 @ray.remote(max_retries=MAX_RETRIES, retry_exceptions=False)
@@ -69,9 +73,8 @@ def train_task(spec: GroupSpec, board: "ray.actor.ActorHandle", threads: int) ->
     import torch
 
     torch.set_num_threads(threads)
-    scheduler.QUEUE = Relay(board)
-    scheduler.STOP.clear()  # Ray reuses a worker process for later tasks
-    return scheduler.run_group(spec)
+    relay = Relay(board)
+    return scheduler.run_group(spec, relay.put, relay.should_stop)
 
 
 @ray.remote(num_cpus=0)

@@ -8,6 +8,7 @@ import signal
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,8 +99,7 @@ def prepare(groups: list[GroupSpec], force: bool) -> list[Path]:
     return locked
 
 
-# A worker process's channel to the driver and its stop request: set by the local pool's
-# initializer, or by the Ray task (harness/ray_executor.py) before it calls run_group.
+# A local pool worker's channel to the driver and its stop request, set by the pool's initializer.
 QUEUE: "mp.Queue | None" = None
 STOP = threading.Event()
 
@@ -125,9 +125,11 @@ def _init_worker(q: "mp.Queue") -> None:
     threading.Thread(target=watch_parent, daemon=True).start()
 
 
-def run_group(spec: GroupSpec) -> str | None:
-    """Train one group in a worker; returns None, or the error that ended it."""
-    if STOP.is_set():
+def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
+              should_stop: Callable[[], bool]) -> str | None:
+    """Train one group in a worker, sending its progress to the driver; returns None, or the
+    error that ended it. Both executors (the local pool here, Ray) call this."""
+    if should_stop():
         # The pool hands groups to its workers before they start, so a stop can come after this
         # group left the driver: it must not start (its runs stay as they are, pending).
         return None
@@ -138,7 +140,7 @@ def run_group(spec: GroupSpec) -> str | None:
 
         def report(p: LoopProgress) -> None:
             nonlocal last_line
-            QUEUE.put(p)
+            send(p)
             now = time.time()
             if p.event or now - last_line > 30:
                 stamp = time.strftime("%Y-%m-%d %H:%M:%S")
@@ -147,12 +149,17 @@ def run_group(spec: GroupSpec) -> str | None:
                 last_line = now
 
         try:
-            train_group(spec, report, STOP.is_set)
+            train_group(spec, report, should_stop)
             return None
         except Exception as e:
             f.write(traceback.format_exc())
             mark_failed(spec, f"{type(e).__name__}: {e}")
             return f"{spec.name}: {type(e).__name__}: {e} (see {log})"
+
+
+def pool_task(spec: GroupSpec) -> str | None:
+    """What the local pool runs: run_group with this worker's queue and stop request."""
+    return run_group(spec, QUEUE.put, STOP.is_set)
 
 
 def mark_failed(spec: GroupSpec, reason: str) -> None:
@@ -226,7 +233,7 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,))
     try:
         with Display(groups, console, locked) as display:
-            futures = {pool.submit(run_group, g): g for g in groups}
+            futures = {pool.submit(pool_task, g): g for g in groups}
             pending = set(futures)
             while pending:
                 try:
