@@ -62,8 +62,13 @@ class Progress:
 
 
 def autocast(cfg: dict, device: torch.device) -> contextlib.AbstractContextManager:
+    """bf16 autocast for one update (or one act/evaluation call); fp32 is a no-op."""
     if cfg["precision"] == "bf16":
-        return torch.autocast(device.type, dtype=torch.bfloat16)
+        # Autocast's weight cache keeps a parameter's bf16 copy until the region ends, and an
+        # optimizer step does not invalidate it: the actor's loss would then see the critic from
+        # before its step. Without the cache each forward casts the current weights; it cost no
+        # measurable time here.
+        return torch.autocast(device.type, dtype=torch.bfloat16, cache_enabled=False)
     return contextlib.nullcontext()
 
 

@@ -8,6 +8,7 @@ import torch
 
 from agents import ddpg, sac, td3
 from agents.nets import LaneLinear, TwinQ, lane_randn, polyak
+from harness.loop import autocast
 
 CPU = torch.device("cpu")
 
@@ -200,3 +201,24 @@ def test_evaluation_actions_are_noise_free(module, cls):
         assert torch.allclose(a, torch.tanh(agent.actor(obs.unsqueeze(1))[0]).squeeze(1))
     else:
         assert torch.allclose(a, agent.actor(obs.unsqueeze(1)).squeeze(1))
+
+
+@pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
+def test_bf16_actor_step_sees_the_critic_after_its_step(module, cls):
+    # Reference: autocast with its weight cache cleared after every optimizer step, so each
+    # forward after a step casts the new weights. The harness's bf16 context must match it; the
+    # default cache would hand the actor's loss the critic's pre-step bf16 weights.
+    cfg = {**small(module.DEFAULTS), "precision": "bf16"}
+    agent = cls([0, 1], 5, 2, cfg, CPU)
+    reference = cls([0, 1], 5, 2, cfg, CPU)
+    for opt in (reference.critic_opt, reference.actor_opt):
+        step = opt.step
+        opt.step = lambda step=step: (step(), torch.clear_autocast_cache())
+    for k in range(2):  # TD3's actor steps on the second update
+        b = batch(2, 32, 5, 2, seed=k)
+        with autocast(cfg, CPU):
+            agent.update(b)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            reference.update(b)
+    for p, q in zip(agent.actor.parameters(), reference.actor.parameters()):
+        assert torch.equal(p, q)
