@@ -49,6 +49,17 @@ class LaneMLP(nn.Sequential):
         layers.append(LaneLinear(generators, sizes[-1], n_out))
         super().__init__(*layers)
 
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        *hidden, output = self
+        for layer in hidden:
+            x = layer(x)
+        # Under bf16 autocast the hidden layers run in bf16, but the output layer stays fp32:
+        # bf16 keeps 8 significant bits, so a Q value near 100 (DMC returns at gamma 0.99) would
+        # be rounded to a multiple of 0.5, and the policy's mean and log std (hence its
+        # log-probabilities) to 2-3 digits. The layer is a small share of the FLOPs.
+        with torch.autocast(x.device.type, enabled=False):
+            return output(x.float())
+
 
 class TwinQ(nn.Module):
     """`n_q` critics per seed, stored as `S * n_q` lanes so all of them run in one matmul."""

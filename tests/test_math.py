@@ -222,3 +222,18 @@ def test_bf16_actor_step_sees_the_critic_after_its_step(module, cls):
             reference.update(b)
     for p, q in zip(agent.actor.parameters(), reference.actor.parameters()):
         assert torch.equal(p, q)
+
+
+def test_bf16_keeps_q_values_and_policy_outputs_in_fp32():
+    # Q values on DMC reach ~100; bf16 would round them to multiples of 0.5.
+    agent = sac.SAC([0, 1], 5, 2, small(sac.DEFAULTS, precision="bf16"), CPU)
+    output = agent.critic.net[-1]
+    with torch.no_grad():
+        output.weight.zero_()
+        output.bias.fill_(100.1234)
+    b = batch(2, 8, 5, 2)
+    with autocast({"precision": "bf16"}, CPU):
+        q = agent.critic(b["obs"], b["action"])
+        mean, log_std = agent.actor(b["obs"])
+    assert q.dtype == mean.dtype == log_std.dtype == torch.float32
+    assert torch.equal(q, torch.full_like(q, 100.1234))
