@@ -229,7 +229,10 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     interrupted = False
-    previous_term = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    # Both signals raise KeyboardInterrupt here, whatever this process inherited: a shell starts
+    # background jobs with SIGINT ignored, and the workers (which set their own handlers) would
+    # then stop while this process carried on as if they had finished.
+    previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,))
     try:
         with Display(groups, console, locked) as display:
@@ -267,7 +270,8 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
                 display.tick()
     finally:
         pool.shutdown(wait=not interrupted or not pending, cancel_futures=True)
-        signal.signal(signal.SIGTERM, previous_term)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         for run in locked:
             lock.release(run)
     return display.errors, interrupted

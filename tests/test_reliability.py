@@ -29,9 +29,11 @@ RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingu
        "--set", "init_steps=200", "--set", "hidden=32", "--set", "batch_size=32"]
 
 
-def start(out) -> subprocess.Popen:
+def start(out, ignore_sigint: bool = False) -> subprocess.Popen:
+    """`ignore_sigint`: start it the way a shell starts a background job (`harness run ... &`)."""
+    preexec = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if ignore_sigint else None
     return subprocess.Popen(harness_cmd(*RUN, "--out", str(out)), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True, preexec_fn=preexec)
 
 
 def runs(out):
@@ -84,11 +86,11 @@ def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference):
     assert all(s["git_commit"] and s["machine"]["cores"] and s["torch_threads"] == 1 for s in starts)
 
 
-@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+@pytest.mark.parametrize("how", ["ctrl-c", "sigint to a background job", "sigterm"])
 def test_ctrl_c_or_sigterm_checkpoints_and_leaves_runs_resumable(tmp_path, reference, how):
-    proc = start(tmp_path)
+    proc = start(tmp_path, ignore_sigint=how == "sigint to a background job")
     wait_for_checkpoint(tmp_path, proc, 300)
-    if how == "ctrl-c":
+    if how != "sigterm":
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends to the foreground group
     else:
         os.kill(proc.pid, signal.SIGTERM)  # what a scheduler or `kill` sends, to the main process only
