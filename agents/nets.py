@@ -25,15 +25,44 @@ class LaneLinear(nn.Module):
         self.weight = nn.Parameter(torch.stack(weights))
         self.bias = nn.Parameter(torch.stack(biases))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def padded(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Weight and bias, with a zero second output column where there is a single output.
+
+        With one lane, a single output column takes a matrix-vector kernel that rounds differently
+        from the batched one, so a seed's numbers would depend on the size of its group. The zero
+        column keeps every lane count on the same kernel; callers keep the first column.
+        """
         if self.weight.shape[-1] == 1:
-            # With one lane, a single output column takes a matrix-vector kernel that rounds
-            # differently from the batched one, so a seed's numbers would depend on the size of
-            # its group. A zero second column keeps every lane count on the same kernel.
-            weight = torch.cat([self.weight, torch.zeros_like(self.weight)], -1)
-            bias = torch.cat([self.bias, torch.zeros_like(self.bias)], -1)
-            return torch.baddbmm(bias, x, weight)[..., :1]
-        return torch.baddbmm(self.bias, x, self.weight)
+            return (torch.cat([self.weight, torch.zeros_like(self.weight)], -1),
+                    torch.cat([self.bias, torch.zeros_like(self.bias)], -1))
+        return self.weight, self.bias
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight, bias = self.padded()
+        y = torch.baddbmm(bias, x, weight)
+        return y[..., :1] if self.weight.shape[-1] == 1 else y
+
+
+class LaneOutput(LaneLinear):
+    """The last layer of a `LaneMLP`: its output is fp32 even when its input is bf16 (autocast).
+
+    bf16 keeps 8 significant bits, so a Q value near 100 (DMC returns at gamma 0.99) would be
+    rounded to a multiple of 0.5, and the policy's mean and log std to 2-3 digits. Casting the
+    `[lanes, batch, hidden]` input to fp32 instead cost bf16 a fifth of its speed, so the matmul
+    stays bf16 and runs twice: baddbmm adds its bias before rounding, so a second pass given the
+    first pass's rounded result as a negative bias returns what that rounding dropped.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not torch.is_autocast_enabled(x.device.type):
+            return super().forward(x)
+        weight, bias = self.padded()
+        x, weight = x.bfloat16(), weight.bfloat16()
+        with torch.no_grad():
+            rounded = torch.bmm(x, weight)
+        rest = torch.baddbmm(-rounded, x, weight)  # the gradient flows through this pass only
+        y = rounded.float() + rest.float() + bias
+        return y[..., :1] if self.weight.shape[-1] == 1 else y
 
 
 class LaneMLP(nn.Sequential):
@@ -46,19 +75,8 @@ class LaneMLP(nn.Sequential):
         layers: list[nn.Module] = []
         for a, b in zip(sizes[:-1], sizes[1:]):
             layers += [LaneLinear(generators, a, b), nn.ReLU(inplace=True)]
-        layers.append(LaneLinear(generators, sizes[-1], n_out))
+        layers.append(LaneOutput(generators, sizes[-1], n_out))
         super().__init__(*layers)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        *hidden, output = self
-        for layer in hidden:
-            x = layer(x)
-        # Under bf16 autocast the hidden layers run in bf16, but the output layer stays fp32:
-        # bf16 keeps 8 significant bits, so a Q value near 100 (DMC returns at gamma 0.99) would
-        # be rounded to a multiple of 0.5, and the policy's mean and log std (hence its
-        # log-probabilities) to 2-3 digits. The layer is a small share of the FLOPs.
-        with torch.autocast(x.device.type, enabled=False):
-            return output(x.float())
 
 
 class TwinQ(nn.Module):

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from agents import ddpg, sac, td3
-from agents.nets import LaneLinear, TwinQ, lane_randn, polyak
+from agents.nets import LaneLinear, LaneOutput, TwinQ, lane_randn, polyak
 from harness.loop import autocast
 
 CPU = torch.device("cpu")
@@ -224,16 +224,32 @@ def test_bf16_actor_step_sees_the_critic_after_its_step(module, cls):
         assert torch.equal(p, q)
 
 
-def test_bf16_keeps_q_values_and_policy_outputs_in_fp32():
-    # Q values on DMC reach ~100; bf16 would round them to multiples of 0.5.
-    agent = sac.SAC([0, 1], 5, 2, small(sac.DEFAULTS, precision="bf16"), CPU)
-    output = agent.critic.net[-1]
+@pytest.mark.parametrize("lanes, n_out", [(1, 1), (4, 1), (3, 6)])
+def test_bf16_output_layer_keeps_fp32_accuracy_and_the_bf16_gradient(lanes, n_out):
+    # Q values on DMC reach ~100, where bf16 spaces its numbers 0.5 apart.
+    layer = LaneOutput([torch.Generator().manual_seed(k) for k in range(lanes)], 256, n_out)
     with torch.no_grad():
-        output.weight.zero_()
-        output.bias.fill_(100.1234)
+        layer.bias.fill_(90.0)
+    x = torch.rand(lanes, 64, 256).bfloat16()
+    with autocast({"precision": "bf16"}, CPU):
+        y = layer(x)
+    w = layer.weight.bfloat16().double()
+    exact = torch.baddbmm(layer.bias.double(), x.double(), w)
+    assert y.dtype == torch.float32
+    assert (y.double() - exact).abs().max() < 1e-3
+    plain = torch.baddbmm(layer.bias.bfloat16(), x, layer.weight.bfloat16())  # what autocast alone gives
+    assert (plain.double() - exact).abs().max() > 0.05
+    upstream = torch.randn_like(y)
+    (y * upstream).sum().backward()
+    expected = x.double().transpose(1, 2) @ upstream.double()
+    assert (layer.weight.grad.double() - expected).abs().max() < 0.01 * expected.abs().max()  # bf16 backward
+    assert torch.allclose(layer.bias.grad, upstream.sum(1, keepdim=True))
+
+
+def test_bf16_q_values_and_policy_outputs_are_fp32():
+    agent = sac.SAC([0, 1], 5, 2, small(sac.DEFAULTS, precision="bf16"), CPU)
     b = batch(2, 8, 5, 2)
     with autocast({"precision": "bf16"}, CPU):
         q = agent.critic(b["obs"], b["action"])
         mean, log_std = agent.actor(b["obs"])
     assert q.dtype == mean.dtype == log_std.dtype == torch.float32
-    assert torch.equal(q, torch.full_like(q, 100.1234))
