@@ -123,13 +123,16 @@ def summarize(values: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def published_at(refs: pd.DataFrame, agent: str, task: str, step: int, sep: str) -> str:
-    """Published means for this agent and task at exactly this step: 'label: mean ± std (n=k)', joined."""
-    hit = refs[(refs["agent"] == agent) & (refs["task"] == task) & (refs["env_steps"] == step)]
+def published_at(refs: pd.DataFrame, ours: pd.Series, sep: str) -> str:
+    """Published means for this cell's agent and task at exactly its step, joined:
+    'label: mean ± std (n=k), z +1.2', with z our mean's difference over the combined standard error."""
+    hit = refs[(refs["agent"] == ours["agent"]) & (refs["task"] == ours["task"]) & (refs["env_steps"] == ours["step"])]
     parts = []
     for r in hit.itertuples():
         spread = f" ± {r.std:.1f}" if np.isfinite(r.std) else ""
-        parts.append(f"{r.label}: {r.mean_return:.1f}{spread} (n={r.n_seeds})")
+        z = stats.welch_z(ours["mean"], ours["std"], ours["n_seeds"], r.mean_return, r.std, r.n_seeds)
+        z_text = f", z {z:+.1f}" if np.isfinite(z) else ""
+        parts.append(f"{r.label}: {r.mean_return:.1f}{spread} (n={r.n_seeds}){z_text}")
     return sep.join(parts)
 
 
@@ -143,7 +146,7 @@ def performance_table(scores: pd.DataFrame, runs: pd.DataFrame, refs: pd.DataFra
             s["step"] = BUDGETS[label]
         s.insert(0, "budget", label)
         s["planned_steps"] = pd.array([planned.get((a, t)) for a, t in zip(s["agent"], s["task"])], dtype="Int64")
-        s["published"] = [published_at(refs, a, t, st, "; ") for a, t, st in zip(s["agent"], s["task"], s["step"])]
+        s["published"] = [published_at(refs, row, "; ") for _, row in s.iterrows()]
         parts.append(s)
     out = pd.concat(parts, ignore_index=True)
     budget_rank = {b: i for i, b in enumerate(["final", *BUDGETS])}
@@ -484,7 +487,10 @@ def runs_section(runs: pd.DataFrame) -> list[str]:
 def performance_section(perf: pd.DataFrame) -> list[str]:
     out = ["## Final performance", "",
            "Evaluation return across seeds: mean ± std (ddof 1), median and IQM. `seeds` is the number of seeds "
-           "in the cell. Published numbers are at the same environment step (mean ± std across their seeds).", ""]
+           "in the cell. Published numbers are at the same environment step (mean ± std across their seeds); "
+           "z is our mean minus theirs over the combined standard error √(s₁²/n₁ + s₂²/n₂), shown where both "
+           "sides have a std and at least 2 seeds; with so few seeds it is a rough guide, not a significance test.",
+           ""]
     for label, g in perf.groupby("budget", sort=False):
         title = "At each cell's final evaluation" if label == "final" else f"At {label} steps"
         rows = []

@@ -35,6 +35,19 @@ def median(x: np.ndarray, axis: int = -1) -> np.ndarray:
 AGGREGATES: dict[str, Statistic] = {"IQM": iqm, "mean": mean, "median": median, "optimality gap": optimality_gap}
 
 
+def welch_z(mean_a: float, std_a: float, n_a: int, mean_b: float, std_b: float, n_b: int) -> float:
+    """Difference of two means over its combined standard error, sqrt(s_a^2/n_a + s_b^2/n_b).
+
+    The report puts this beside each published number so that "agrees" and "differs" rest on the
+    spreads, not on the means alone. NaN where either side has no std or fewer than 2 seeds: a
+    single published seed says nothing about its spread.
+    """
+    if n_a < 2 or n_b < 2 or not (np.isfinite(std_a) and np.isfinite(std_b)):
+        return float("nan")
+    se = np.sqrt(std_a**2 / n_a + std_b**2 / n_b)
+    return float((mean_a - mean_b) / se) if se > 0 else float("nan")
+
+
 def percentile_interval(samples: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """The central `level` interval of bootstrap samples along axis 0."""
     tail = 100 * (1 - level) / 2

@@ -13,6 +13,16 @@ def test_iqm_is_the_mean_of_the_middle_half():
     assert stats.iqm(np.array([100.0, 0, 2, 1, 3])) == pytest.approx(2.0)
 
 
+def test_welch_z_is_the_mean_difference_over_the_combined_standard_error():
+    # 3 - 1 = 2 over sqrt(4/4 + 9/9) = sqrt(2).
+    assert stats.welch_z(3.0, 2.0, 4, 1.0, 3.0, 9) == pytest.approx(2 / np.sqrt(2))
+    assert stats.welch_z(1.0, 3.0, 9, 3.0, 2.0, 4) == pytest.approx(-2 / np.sqrt(2))
+    # No spread to compare against: a single published seed, a missing std, or no spread at all.
+    assert np.isnan(stats.welch_z(3.0, 2.0, 4, 1.0, 3.0, 1))
+    assert np.isnan(stats.welch_z(3.0, 2.0, 4, 1.0, float("nan"), 5))
+    assert np.isnan(stats.welch_z(3.0, 0.0, 4, 1.0, 0.0, 5))
+
+
 def test_iqm_works_along_an_axis():
     x = np.array([[1.0, 2, 3, 4], [10, 20, 30, 40]])
     assert stats.iqm(x, axis=-1) == pytest.approx([2.5, 25.0])
