@@ -93,8 +93,9 @@ def test_published_numbers_sit_beside_ours_at_the_same_step(made):
     perf = pd.read_csv(out / "tables" / "performance.csv", keep_default_na=False)
     ours = [400.5, 410.5, 420.5, 500.5]  # sac/cartpole-swingup at 100k: 300 + 100 + offset + 0.5
     z = (statistics.mean(ours) - 835.0) / np.sqrt(statistics.variance(ours) / 4 + 9.5**2 / 3)
-    assert f"TD-MPC2 repo: 835.0 ± 9.5 (n=3), z {z:+.1f}" in cell(perf, "100k", "sac", "cartpole-swingup")["published"]
-    assert "pytorch_sac: 828.9 (n=1)" in cell(perf, "100k", "sac", "cartpole-swingup")["published"].split("; ")  # 1 seed: no z
+    published = cell(perf, "100k", "sac", "cartpole-swingup")["published"].split("; ")
+    assert f"TD-MPC2 repo: 835.0 ± 9.5 (n=3), z {z:+.1f}" in published
+    assert "pytorch_sac: 828.9 (n=1)" in published  # 1 seed: no z
     assert "SpinningUp (LQNew)" in cell(perf, "100k", "td3", "cartpole-swingup")["published"]
     assert cell(perf, "final", "sac", "reacher-easy")["published"] == ""  # no reference for reacher-easy
 
