@@ -77,6 +77,8 @@ def read_runs(directory: Path) -> pd.DataFrame:
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
                      "device": meta.get("device", ""),
+                     # Runs written before config.json kept `group_seeds` count as one group per cell.
+                     "group": ",".join(map(str, meta.get("group_seeds", []))),
                      "commits": " ".join(dict.fromkeys((s["git_commit"] or "?")[:8] for s in starts)),
                      "cpus": "; ".join(dict.fromkeys(s["machine"].get("cpu", "?") for s in starts))})
     return pd.DataFrame(rows)
@@ -539,16 +541,17 @@ def compute_section(runs: pd.DataFrame, evals: pd.DataFrame) -> list[str]:
     groups, order = cells.groupby(["agent", "task"]), ordered(cells["agent"])
     for agent, task in sorted(groups.groups, key=lambda key: (order.index(key[0]), key[1])):
         g = groups.get_group((agent, task))
-        # The seeds of a cell train as one group, so the group's wall time is its slowest seed's.
-        hours = g["wall"].max() / 3600
+        # Seeds that train together take their slowest seed's time; a cell's seeds may have been
+        # trained as several groups one after another (`--seed-list`), whose times add up.
+        hours = g.groupby("group")["wall"].max().sum() / 3600
         total += hours
         steps_per_s = g["step"].sum() / (hours * 3600) if hours > 0 else np.nan
         rows.append([agent, task, len(g), f"{g['step'].min():,}", fmt(hours, 2), fmt(steps_per_s, 0),
                      " ".join(sorted(set(g["precision"]))), " ".join(dict.fromkeys(" ".join(g["commits"]).split())),
                      "; ".join(sorted(set(g["cpus"])))])
     return ["## Compute", "",
-            f"Wall time of each run group (its seeds train together), training and evaluation included, summed "
-            f"over the stretches of a resumed run: {total:.1f} h in all. Steps/s counts every seed's environment "
+            f"Wall time of each cell (its seeds train together, or as several groups whose times add up), "
+            f"training and evaluation included, summed over the stretches of a resumed run: {total:.1f} h in all. Steps/s counts every seed's environment "
             "steps. Commits and CPUs list every start of the group's runs.", "",
             md_table(["agent", "task", "seeds", "step", "hours", "steps/s", "precision", "commits", "CPU"], rows), ""]
 

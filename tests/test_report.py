@@ -26,13 +26,15 @@ def episode_return(agent: str, task: str, seed: int, step: int, episode: int) ->
 
 
 def make_suite(root: Path) -> Path:
-    """sac and td3 on two tasks, 4 seeds; td3/reacher-easy seed 3 is still running at 300k and
-    td3/cartpole-swingup seed 3 has not started."""
+    """sac and td3 on two tasks, 4 seeds; td3/reacher-easy seed 3 is still running at 300k,
+    td3/cartpole-swingup seed 3 has not started, and sac/reacher-easy trained as two groups."""
     for (agent, task) in BASE:
         for seed in range(4):
             run = store.run_dir(root, SUITE, agent, task, seed)
-            store.write_json(run / "config.json", {"agent": agent, "task": task, "seed": seed,
-                                                   "config": {"steps": 500_000, "gamma": 0.99}})
+            meta = {"agent": agent, "task": task, "seed": seed, "config": {"steps": 500_000, "gamma": 0.99}}
+            if (agent, task) == ("sac", "reacher-easy"):
+                meta["group_seeds"] = [0, 1] if seed < 2 else [2, 3]
+            store.write_json(run / "config.json", meta)
             if (agent, task, seed) == ("td3", "cartpole-swingup", 3):
                 store.write_status(run, "pending", 0)
                 continue
@@ -163,6 +165,7 @@ def test_compute_table_gives_each_groups_wall_time_and_throughput(made):
     assert "| sac | cartpole-swingup | 4 | 500,000 | 0.01 | 40000 |" in text
     assert "| td3 | reacher-easy | 4 | 300,000 | 0.01 | 36000 |" in text
     assert "| td3 | cartpole-swingup | 3 | 500,000 | 0.01 | 30000 |" in text  # seed 3 never started
+    assert "| sac | reacher-easy | 4 | 500,000 | 0.03 | 20000 |" in text  # two groups of 50 s each
 
 
 def test_cli_report_defaults_to_reports_suite(suite, tmp_path, monkeypatch):
