@@ -551,8 +551,8 @@ def compute_section(runs: pd.DataFrame, evals: pd.DataFrame) -> list[str]:
                      "; ".join(sorted(set(g["cpus"])))])
     return ["## Compute", "",
             f"Wall time of each cell (its seeds train together, or as several groups whose times add up), "
-            f"training and evaluation included, summed over the stretches of a resumed run: {total:.1f} h in all. Steps/s counts every seed's environment "
-            "steps. Commits and CPUs list every start of the group's runs.", "",
+            f"training and evaluation included, summed over the stretches of a resumed run: {total:.1f} h in all. "
+            "Steps/s counts every seed's environment steps. Commits and CPUs list every start of the group's runs.", "",
             md_table(["agent", "task", "seeds", "step", "hours", "steps/s", "precision", "commits", "CPU"], rows), ""]
 
 
