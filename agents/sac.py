@@ -63,14 +63,15 @@ class Actor(torch.nn.Module):
 
 
 class SAC:
-    def __init__(self, seeds: list[int], obs_dim: int, act_dim: int, cfg: dict, device: torch.device) -> None:
+    def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
+                 cfg: dict, device: torch.device) -> None:
+        """One lane per seed: `init` draws each seed's initial weights, `noise` its policy noise."""
         self.cfg, self.device, self.act_dim = cfg, device, act_dim
-        init = [torch.Generator().manual_seed(s) for s in seeds]
-        self.generators = [torch.Generator(device=device).manual_seed(s + 1) for s in seeds]
+        self.generators = noise
         self.actor = Actor(init, obs_dim, act_dim, cfg).to(device)
         self.critic = TwinQ(init, obs_dim, act_dim, cfg["hidden"], cfg["depth"]).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = torch.full((len(seeds),), math.log(cfg["alpha"]), device=device,
+        self.log_alpha = torch.full((len(init),), math.log(cfg["alpha"]), device=device,
                                     requires_grad=cfg["learn_alpha"])
         self.target_entropy = -float(act_dim)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg["lr"], fused=True)

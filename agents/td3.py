@@ -25,10 +25,11 @@ DEFAULTS = {
 
 
 class TD3:
-    def __init__(self, seeds: list[int], obs_dim: int, act_dim: int, cfg: dict, device: torch.device) -> None:
+    def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
+                 cfg: dict, device: torch.device) -> None:
+        """One lane per seed: `init` draws each seed's initial weights, `noise` its policy noise."""
         self.cfg, self.device, self.act_dim = cfg, device, act_dim
-        init = [torch.Generator().manual_seed(s) for s in seeds]
-        self.generators = [torch.Generator(device=device).manual_seed(s + 1) for s in seeds]
+        self.generators = noise
         self.actor = DeterministicActor(init, obs_dim, act_dim, cfg["hidden"], cfg["depth"]).to(device)
         self.critic = TwinQ(init, obs_dim, act_dim, cfg["hidden"], cfg["depth"]).to(device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)

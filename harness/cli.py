@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from harness import lock, store
+from harness import runstate, store
 from harness.errors import UserError, unknown
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
@@ -174,10 +174,7 @@ def status(directory: Annotated[Path, typer.Argument(help="a suite's results fol
         table.add_column(col)
     counts: dict[str, int] = {}
     for run in runs:
-        st = store.read_json(run / "status.json") or {"state": "unknown", "step": 0}
-        if st["state"] == "running" and lock.holder(run) is None:
-            # No live process holds it: killed, resumable from its group's last checkpoint.
-            st = {**st, "state": "interrupted", "reason": "no live owner; run the same command to resume"}
+        st = runstate.read(run)
         agent, task, seed = (part.split("=", 1)[1] for part in run.parts[-3:])
         last = st.get("last_eval_return")
         table.add_row(agent, task, seed, st["state"], f"{st.get('step', 0):,}",

@@ -9,6 +9,7 @@ import json
 import tomllib
 
 from agents import AGENTS
+from harness import seeding
 from harness.errors import UserError, unknown
 
 LOOP_DEFAULTS = {
@@ -25,9 +26,12 @@ LOOP_DEFAULTS = {
     "checkpoint_every": 0,       # environment steps between checkpoints; 0: at each evaluation
     "record": True,              # keep Rerun recordings of rollouts (needs no GPU; frames where GL works)
     "record_every": 0,           # also record at every k-th evaluation; 0: at the final one only
+    # How every random stream derives from the seed (harness/seeding.py). A key of the config,
+    # so results made under an earlier scheme differ in their hash and are never mixed with these.
+    "seeding": seeding.SCHEME,
 }
 
-CHOICES = {"precision": ("fp32", "bf16")}
+CHOICES = {"precision": ("fp32", "bf16"), "seeding": (seeding.SCHEME,)}
 POSITIVE = {"steps", "eval_every", "eval_episodes", "episode_steps", "action_repeat", "batch_size",
             "replay_size", "updates_per_step", "hidden", "depth", "policy_delay", "alpha", "lr"}
 NON_NEGATIVE = {"init_steps", "record_every", "checkpoint_every"}

@@ -41,9 +41,11 @@ def split_task(task: str) -> tuple[str, str]:
 class Env:
     """One dm_control task; actions in [-1, 1] are mapped onto the task's own bounds."""
 
-    def __init__(self, task: str, seed: int, episode_steps: int = 1000, action_repeat: int = 1) -> None:
+    def __init__(self, task: str, random: int | np.random.RandomState, episode_steps: int = 1000,
+                 action_repeat: int = 1) -> None:
+        """`random` seeds the task's initial states: an int, or a RandomState from `harness.seeding`."""
         domain, name = split_task(task)
-        self.dm = suite.load(domain, name, task_kwargs={"random": seed, "time_limit": float("inf")})
+        self.dm = suite.load(domain, name, task_kwargs={"random": random, "time_limit": float("inf")})
         self.task = task
         self.episode_steps, self.action_repeat = episode_steps, action_repeat
         self.keys = list(self.dm.observation_spec())

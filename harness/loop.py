@@ -17,13 +17,11 @@ import numpy as np
 import torch
 
 from agents import AGENTS
-from harness import checkpoint, policy, store
+from harness import checkpoint, policy, runstate, seeding, store
 from harness.config import config_hash
 from harness.env import Env
 from harness.malloc import keep_freed_memory
 from harness.replay import Replay
-
-EVAL_SEED_OFFSET = 1_000_000  # the evaluation env of seed s is seeded with s + offset
 
 
 @dataclass
@@ -72,12 +70,19 @@ def autocast(cfg: dict, device: torch.device) -> contextlib.AbstractContextManag
     return contextlib.nullcontext()
 
 
-def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast) -> np.ndarray:
-    """`[S, episodes, 3]`: return, discounted return and the critic's Q at the first state."""
+def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast, captures: dict | None = None) -> np.ndarray:
+    """`[S, episodes, 3]`: return, discounted return and the critic's Q at the first state.
+
+    `captures` (lane -> `record.Capture`) record that lane's first episode while it is scored, so
+    a recording is one of the evaluation's own episodes.
+    """
     s = len(envs)
     out = np.zeros((s, episodes, 3))
     for ep in range(episodes):
         obs = np.stack([env.reset() for env in envs])
+        recording = (captures or {}) if ep == 0 else {}
+        for capture in recording.values():
+            capture.begin()
         done = np.zeros(s, dtype=bool)
         discount = 1.0
         with cast:
@@ -85,12 +90,22 @@ def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast) -> np.nd
             out[:, ep, 2] = agent.q_value(first, agent.act(first, explore=False)).float().cpu().numpy()
         while not done.all():
             with cast:
-                action = agent.act(torch.as_tensor(obs, device=agent.device), explore=False).float().cpu().numpy()
+                obs_t = torch.as_tensor(obs, device=agent.device)
+                action_t = agent.act(obs_t, explore=False)
+                if recording:
+                    from harness.record import explain
+                    q, log_prob = explain(agent, obs_t, action_t)
+            action = action_t.float().cpu().numpy()
             for k, env in enumerate(envs):
                 if done[k]:
                     continue
                 # A diverged seed's NaN actions are replaced so its environment can finish.
-                st = env.step(np.nan_to_num(action[k]).clip(-1, 1))
+                act = np.nan_to_num(action[k]).clip(-1, 1)
+                if k in recording:
+                    recording[k].act(act, q[k], None if log_prob is None else log_prob[k])
+                st = env.step(act)
+                if k in recording:
+                    recording[k].stepped(st.reward)
                 out[k, ep, 0] += st.reward
                 out[k, ep, 1] += discount * st.reward
                 obs[k], done[k] = st.obs, st.last
@@ -107,14 +122,16 @@ class RunGroup:
         cfg, seeds = self.cfg, spec.seeds
         self.n = len(seeds)
         self.device = torch.device(spec.device)
-        self.envs = [Env(spec.task, s, cfg["episode_steps"], cfg["action_repeat"]) for s in seeds]
-        self.eval_envs = [Env(spec.task, s + EVAL_SEED_OFFSET, cfg["episode_steps"], cfg["action_repeat"])
+        self.envs = [Env(spec.task, seeding.env_random(s, "train_env"), cfg["episode_steps"], cfg["action_repeat"])
+                     for s in seeds]
+        self.eval_envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
                           for s in seeds]
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
-        self.agent = AGENTS[spec.agent][0](seeds, self.obs_dim, self.act_dim, cfg, self.device)
+        self.agent = AGENTS[spec.agent][0](*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim, cfg, self.device)
         capacity = min(cfg["replay_size"], cfg["steps"] // cfg["action_repeat"])
-        self.replay = Replay(seeds, capacity, self.obs_dim, self.act_dim, self.device)
-        self.explore_gens = [torch.Generator().manual_seed(s + 3) for s in seeds]
+        self.replay = Replay(seeding.generators(seeds, "replay", self.device), capacity, self.obs_dim,
+                             self.act_dim, self.device)
+        self.explore_gens = seeding.generators(seeds, "explore")
         self.cast = autocast(cfg, self.device)
         self.hash = config_hash(cfg)
         self.step = 0
@@ -178,7 +195,9 @@ class RunGroup:
                 "protocol": {
                     "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],
                     "eval_action": "deterministic (tanh of the mean for SAC, no noise for TD3/DDPG)",
-                    "eval_env_seed": seed + EVAL_SEED_OFFSET, "steps": "environment control steps",
+                    "random_streams": f"{seeding.SCHEME}: SeedSequence(seed, spawn_key=(purpose,)) for purposes "
+                                      f"{', '.join(seeding.PURPOSES)}",
+                    "steps": "environment control steps",
                     "time_limit": "truncation, bootstrapped",
                 },
                 "starts": [*starts, start],
@@ -193,15 +212,16 @@ class RunGroup:
             last = [r["return"] for r in self.evals[k] if r["step"] == self.evals[k][-1]["step"]] if self.evals[k] else []
             extra = {"last_eval_return": float(np.mean(last)) if last else None}
             if k in self.failed:
-                store.write_status(run, "failed", self.failed[k]["step"], reason=self.failed[k]["reason"], **extra)
+                runstate.write(run, "failed", self.failed[k]["step"], reason=self.failed[k]["reason"], **extra)
             else:
-                store.write_status(run, state, self.step, **({"reason": note} if note else {}), **extra)
+                runstate.write(run, state, self.step, **({"reason": note} if note else {}), **extra)
 
     # -- training ----------------------------------------------------------------------------
 
-    def run_eval(self) -> float:
+    def run_eval(self, record: bool) -> float:
         cfg = self.cfg
-        result = evaluate(self.agent, self.eval_envs, cfg["eval_episodes"], cfg["gamma"], self.cast)
+        captures = self.start_recordings() if record else {}
+        result = evaluate(self.agent, self.eval_envs, cfg["eval_episodes"], cfg["gamma"], self.cast, captures)
         now = self.wall_time()
         for k, seed in enumerate(self.spec.seeds):
             if k in self.failed:
@@ -213,6 +233,7 @@ class RunGroup:
                     "discounted_return": float(result[k, ep, 1]), "q_initial": float(result[k, ep, 2]),
                     "wall_time_s": now,
                 })
+        self.write_recordings(captures, result)
         alive = [k for k in range(self.n) if k not in self.failed]
         return float(result[alive, :, 0].mean()) if alive else float("nan")
 
@@ -258,12 +279,11 @@ class RunGroup:
         while True:
             if self.step % cfg["eval_every"] == 0 or self.step >= total:
                 if not any(ev and ev[-1]["step"] == self.step for ev in self.evals):
-                    last_eval = self.run_eval()
+                    nth = self.step // cfg["eval_every"]
+                    record = cfg["record"] and (self.step >= total or (cfg["record_every"] and nth % cfg["record_every"] == 0))
+                    last_eval = self.run_eval(record)
                     self.report(Progress(spec.name, self.step, total, 0.0, last_eval,
                                          event=f"eval at {self.step}: {last_eval:.1f}"))
-                    nth = self.step // cfg["eval_every"]
-                    if cfg["record"] and (self.step >= total or (cfg["record_every"] and nth % cfg["record_every"] == 0)):
-                        self.record()
             if self.step >= total:
                 return True
             # Checkpoint only where every seed is between episodes: an environment then holds
@@ -346,30 +366,46 @@ class RunGroup:
                 self.report(Progress(spec.name, self.step, total, (self.step - last_step) / (now - last_report), last_eval))
                 last_report, last_step = now, self.step
 
-    def record(self) -> None:
-        """One evaluation episode per seed to <run>/rollouts/step_<N>.rrd.
+    def start_recordings(self) -> dict:
+        """A `record.Capture` per live seed, for the first episode of the evaluation about to run.
 
-        A fresh env with the evaluation seed, so the evaluation env's own episodes stay as they
-        are. A recording that fails is reported and skipped: it must never cost the results.
+        A recording that fails is reported and skipped: it must never cost the results.
         """
         from harness import record
 
-        spec, cfg = self.spec, self.cfg
-        for k, seed in enumerate(spec.seeds):
+        try:
+            camera = record.camera_available(self.eval_envs[0])
+            stride = self.cfg["episode_steps"] + 1
+            return {k: record.Capture(env, self.spec.agent, stride, camera)
+                    for k, env in enumerate(self.eval_envs) if k not in self.failed}
+        except Exception as e:
+            self.report(Progress(self.spec.name, self.step, self.cfg["steps"], 0.0, event=f"recording failed: {e}"))
+            return {}
+
+    def write_recordings(self, captures: dict, result: np.ndarray) -> None:
+        """Each seed's captured episode to <run>/rollouts/step_<N>.rrd, saying which scored episode it is."""
+        from harness import record
+
+        spec = self.spec
+        for k, capture in captures.items():
             if k in self.failed:
                 continue
-            env = Env(spec.task, seed + EVAL_SEED_OFFSET, cfg["episode_steps"], cfg["action_repeat"])
+            seed, began = spec.seeds[k], time.perf_counter()
             path = spec.run_dir(seed) / "rollouts" / f"step_{self.step}.rrd"
+            capture.rollout.about = (
+                f"Episode 0 of the evaluation at step {self.step} of {spec.agent}/{spec.task}/seed={seed}, recorded "
+                f"while it was scored: its return, {float(result[k, 0, 0])!r}, is the evals.parquet row with step "
+                f"{self.step} and episode 0.")
             try:
-                with self.cast:
-                    summary = record.record_rollout(
-                        self.agent, env, path, f"harness-{spec.suite}",
-                        f"{spec.agent}/{spec.task}/seed={seed}/step={self.step}", name=spec.agent, lane=k, lanes=self.n)
+                if capture.error is not None:
+                    raise RuntimeError(capture.error)
+                record.write(path, [(capture.rollout, capture.env)], f"harness-{spec.suite}",
+                             f"{spec.agent}/{spec.task}/seed={seed}/step={self.step}", capture.camera)
             except Exception as e:
-                self.report(Progress(spec.name, self.step, cfg["steps"], 0.0, event=f"recording failed: {e}"))
+                self.report(Progress(spec.name, self.step, self.cfg["steps"], 0.0, event=f"recording failed: {e}"))
                 continue
-            self.report(Progress(spec.name, self.step, cfg["steps"], 0.0,
-                                 event=f"recorded seed {seed} in {summary.seconds:.1f} s"))
+            self.report(Progress(spec.name, self.step, self.cfg["steps"], 0.0,
+                                 event=f"recorded seed {seed} in {time.perf_counter() - began:.1f} s"))
 
     def save_policies(self) -> None:
         for k, seed in enumerate(self.spec.seeds):
@@ -385,7 +421,7 @@ def train_group(spec: GroupSpec, report: Callable[[Progress], None],
         report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"resumed at step {group.step}"))
     group.write_configs()
     for seed in spec.seeds:
-        store.write_status(spec.run_dir(seed), "running", group.step)
+        runstate.write(spec.run_dir(seed), "running", group.step)
     if not group.train_loop(should_stop):
         group.persist("pending", note=f"interrupted at step {group.step}; run again to resume")
         report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"stopped at step {group.step}"))

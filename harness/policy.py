@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 
 from agents import AGENTS
-from harness import checkpoint, store
+from harness import checkpoint, seeding, store
 from harness.env import Env
 from harness.errors import UserError
 
@@ -48,8 +48,10 @@ def load(run: Path, step: int | None = None, device: str = "cpu"):
     if state is None:
         raise UserError(f"policy file for step {step} in {run} is unreadable")
     cfg = meta["config"]
-    env = Env(meta["task"], meta["seed"], cfg["episode_steps"], cfg["action_repeat"])
-    agent = AGENTS[meta["agent"]][0]([meta["seed"]], env.obs_dim, env.act_dim, cfg, torch.device(device))
+    env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
+    seeds = [meta["seed"]]  # the generators are unused: the weights are loaded, the policy acts deterministically
+    agent = AGENTS[meta["agent"]][0](*seeding.agent_streams(seeds),
+                                     env.obs_dim, env.act_dim, cfg, torch.device(device))
     agent.actor.load_state_dict(state["actor"])
     agent.critic.load_state_dict(state["critic"])
     return agent, step

@@ -18,7 +18,7 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from rich.console import Console
 
-from harness import lock, scheduler, store
+from harness import lock, runstate, scheduler, store
 from harness.errors import UserError
 from harness.loop import GroupSpec
 from harness.loop import Progress as LoopProgress
@@ -237,6 +237,6 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
         for seed in spec.seeds:
             status = store.read_json(spec.run_dir(seed) / "status.json") or {}
             if status.get("state") == "running":
-                store.write_status(spec.run_dir(seed), "pending", status.get("step", 0),
+                runstate.write(spec.run_dir(seed), "pending", status.get("step", 0),
                                    reason="interrupted; run again to resume")
     return display.errors, stopping

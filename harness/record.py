@@ -15,6 +15,7 @@ k * (episode_steps + 1), so that every state has its own step), `sim_time` is st
 control timestep. The 3D scene needs no OpenGL; camera frames are left out where rendering fails.
 """
 
+import functools
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from PIL import Image
 
 from agents import AGENTS
 from agents.sac import SAC, squashed_log_prob
-from harness import policy, store
+from harness import policy, seeding, store
 from harness.env import Env, split_task
 from harness.errors import UserError, unknown
 
@@ -51,6 +52,7 @@ class Rollout:
     """One agent's episodes, kept in memory so the recording is written in one go afterwards."""
 
     name: str
+    about: str = ""  # what these episodes are: scored ones of an evaluation, or fresh ones
     episode_steps: list[int] = field(default_factory=list)       # the step each episode starts at
     geom_positions: list[np.ndarray] = field(default_factory=list)    # [geoms, 3] per episode
     geom_quaternions: list[np.ndarray] = field(default_factory=list)  # [geoms, 4], xyzw, per episode
@@ -197,62 +199,109 @@ def rendering_error(env: Env) -> str | None:
 
 
 @torch.no_grad()
-def decide(agent, obs: np.ndarray, lane: int, lanes: int) -> tuple[np.ndarray, float, float | None]:
-    """Lane `lane`'s evaluation action (no exploration), its critic's Q of it and, for SAC, its log-probability.
+def explain(agent, obs: torch.Tensor, action: torch.Tensor) -> tuple[np.ndarray, np.ndarray | None]:
+    """Per lane, the critic's Q of `action` and, for SAC, the log-probability of that action.
 
-    Every one of the agent's `lanes` seeds sees the observation; only lane `lane` is kept.
+    The recorded actions are evaluation actions, tanh(mean) for SAC, so the log-probability is
+    the policy's density at its own mode.
     """
-    o = torch.as_tensor(obs, device=agent.device).repeat(lanes, 1)
-    action = agent.act(o, explore=False)
-    q = float(agent.q_value(o, action)[lane])
-    log_prob = None
-    if isinstance(agent, SAC):
-        mean, log_std = agent.actor(o.unsqueeze(1))
-        log_prob = float(squashed_log_prob(mean, mean, log_std)[lane, 0])  # the action is tanh(mean)
-    return action[lane].float().cpu().numpy(), q, log_prob
+    q = agent.q_value(obs, action).float().cpu().numpy()
+    if not isinstance(agent, SAC):
+        return q, None
+    mean, log_std = agent.actor(obs.unsqueeze(1))
+    return q, squashed_log_prob(mean, mean, log_std)[:, 0].float().cpu().numpy()
+
+
+def _guarded(method):
+    """Run a capture step unless an earlier one failed; keep a failure in `error` instead of raising it."""
+    @functools.wraps(method)
+    def run(self, *args) -> None:
+        if self.error is None:
+            try:
+                method(self, *args)
+            except Exception as e:
+                self.error = f"{type(e).__name__}: {e}".splitlines()[0]
+    return run
+
+
+class Capture:
+    """Keeps what a recording shows of one environment's episodes while they are played: by `play`
+    below, or by the training loop's evaluation, whose recording is then a scored episode.
+
+    Call `begin` right after `env.reset()`, `act` before each `env.step` and `stepped` after it.
+    An error while capturing (a render that fails) is kept in `error` and ends the capture,
+    never the episode being played.
+    """
+
+    def __init__(self, env: Env, name: str, stride: int, camera: bool) -> None:
+        self.env, self.stride, self.camera = env, stride, camera
+        self.error: str | None = None
+        model = env.physics.model.ptr
+        self.bodies, self.geoms = moving_bodies(model), visible_geoms(model)
+        self.frame_every = max(1, round(1.0 / (CAMERA_FPS * env.dm.control_timestep() * env.action_repeat)))
+        self.rollout = Rollout(name)
+        self.start, self.decisions, self.total = 0, 0, 0.0
+
+    def _keep_state(self, step: int) -> None:
+        out, data = self.rollout, self.env.physics.data.ptr
+        out.state_steps.append(step)
+        out.positions.append(data.xpos[self.bodies])  # indexing with a list copies
+        out.quaternions.append(data.xquat[self.bodies][:, [1, 2, 3, 0]])
+        if self.camera and self.decisions % self.frame_every == 0:
+            out.frame_steps.append(step)
+            out.frames.append(jpeg(render(self.env)))
+
+    @_guarded
+    def begin(self) -> None:
+        out, model = self.rollout, self.env.physics.model.ptr
+        self.start, self.decisions, self.total = len(out.episode_steps) * self.stride, 0, 0.0
+        out.episode_steps.append(self.start)
+        out.geom_positions.append(model.geom_pos[self.geoms])
+        out.geom_quaternions.append(model.geom_quat[self.geoms][:, [1, 2, 3, 0]])
+        self._keep_state(self.start)
+
+    @_guarded
+    def act(self, action: np.ndarray, q: float, log_prob: float | None) -> None:
+        out = self.rollout
+        out.action_steps.append(self.start + self.env.t)
+        out.actions.append(np.asarray(action, dtype=np.float32))
+        out.q.append(float(q))
+        if log_prob is not None:
+            out.log_prob.append(float(log_prob))
+
+    @_guarded
+    def stepped(self, reward: float) -> None:
+        out = self.rollout
+        self.decisions += 1
+        self.total += reward
+        out.reward_steps.append(self.start + self.env.t)
+        out.rewards.append(reward)
+        out.returns.append(self.total)
+        self._keep_state(self.start + self.env.t)
 
 
 def play(agent, env: Env, name: str, episodes: int, stride: int, camera: bool, lane: int = 0,
          lanes: int = 1) -> Rollout:
-    """Run `episodes` evaluation episodes, keeping everything a recording shows."""
-    model, data = env.physics.model.ptr, env.physics.data.ptr
-    bodies, geoms = moving_bodies(model), visible_geoms(model)
-    frame_every = max(1, round(1.0 / (CAMERA_FPS * env.dm.control_timestep() * env.action_repeat)))
-    out = Rollout(name)
-
-    def keep_state(step: int, decisions: int) -> None:
-        out.state_steps.append(step)
-        out.positions.append(data.xpos[bodies])  # indexing with a list copies
-        out.quaternions.append(data.xquat[bodies][:, [1, 2, 3, 0]])
-        if camera and decisions % frame_every == 0:
-            out.frame_steps.append(step)
-            out.frames.append(jpeg(render(env)))
-
-    for episode in range(episodes):
-        start = episode * stride
-        obs, total, decisions = env.reset(), 0.0, 0
-        out.episode_steps.append(start)
-        out.geom_positions.append(model.geom_pos[geoms])
-        out.geom_quaternions.append(model.geom_quat[geoms][:, [1, 2, 3, 0]])
-        keep_state(start, decisions)
+    """Run `episodes` evaluation episodes of lane `lane` (every one of the agent's `lanes` seeds sees
+    the observation; only lane `lane` acts), keeping everything a recording shows."""
+    capture = Capture(env, name, stride, camera)
+    for _ in range(episodes):
+        obs = env.reset()
+        capture.begin()
         while True:
-            action, q, log_prob = decide(agent, obs, lane, lanes)
-            out.action_steps.append(start + env.t)
-            out.actions.append(action)
-            out.q.append(q)
-            if log_prob is not None:
-                out.log_prob.append(log_prob)
+            o = torch.as_tensor(obs, device=agent.device).repeat(lanes, 1)
+            action = agent.act(o, explore=False)
+            q, log_prob = explain(agent, o, action)
+            action = action[lane].float().cpu().numpy()
+            capture.act(action, q[lane], None if log_prob is None else log_prob[lane])
             st = env.step(action)
-            decisions += 1
-            total += st.reward
-            out.reward_steps.append(start + env.t)
-            out.rewards.append(st.reward)
-            out.returns.append(total)
-            keep_state(start + env.t, decisions)
+            capture.stepped(st.reward)
             obs = st.obs
             if st.last:
                 break
-    return out
+    if capture.error is not None:
+        raise RuntimeError(f"recording {name} failed: {capture.error}")
+    return capture.rollout
 
 
 def log_rollout(rec: rr.RecordingStream, rollout: Rollout, env: Env) -> None:
@@ -284,13 +333,15 @@ def log_rollout(rec: rr.RecordingStream, rollout: Rollout, env: Env) -> None:
         send(f"{p}/log_prob", rollout.action_steps, rr.Scalars.columns(scalars=rollout.log_prob))
     send(f"{p}/reward", rollout.reward_steps, rr.Scalars.columns(scalars=rollout.rewards))
     send(f"{p}/return", rollout.reward_steps, rr.Scalars.columns(scalars=rollout.returns))
+    rec.log(f"{p}/about", rr.TextDocument(rollout.about), static=True)
 
 
 def blueprint(names: list[str], camera: bool, log_prob: bool) -> rrb.Blueprint:
     """Per agent a column of its 3D scene over its camera; the plots of all agents on the right."""
     columns = []
     for n in names:
-        views = [rrb.Spatial3DView(origin=f"/{n}/scene", name=f"{n}: 3D")]
+        views = [rrb.Spatial3DView(origin=f"/{n}/scene", name=f"{n}: 3D"),
+                 rrb.TextDocumentView(origin=f"/{n}/about", name=f"{n}: what this is")]
         if camera:
             views.append(rrb.Spatial2DView(origin=f"/{n}/camera", name=f"{n}: camera"))
         columns.append(rrb.Vertical(*views))
@@ -302,44 +353,56 @@ def blueprint(names: list[str], camera: bool, log_prob: bool) -> rrb.Blueprint:
     return rrb.Blueprint(rrb.Horizontal(*columns, charts), rrb.TimePanel(timeline="sim_time"))
 
 
+def write(path: Path, rollouts: list[tuple[Rollout, Env]], application_id: str, recording_id: str,
+          camera: bool) -> None:
+    """Write played rollouts (each with the env that played it) into one .rrd file, atomically."""
+    bp = blueprint([r.name for r, _ in rollouts], camera, any(r.log_prob for r, _ in rollouts))
+
+    def write_to(tmp: str) -> None:
+        rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        rec.save(tmp, default_blueprint=bp)
+        for rollout, env in rollouts:
+            log_scene(rec, env.physics.model.ptr, rollout.name)
+            log_rollout(rec, rollout, env)
+        rec.flush()
+        rec.disconnect()
+
+    store.atomic_write(path, write_to)
+
+
+def camera_available(env: Env) -> bool:
+    """Whether camera frames can be rendered here; if not, says so in one warning line."""
+    error = rendering_error(env)
+    if error is not None:
+        print(f"harness: warning: no camera frames, recording the 3D scene only ({error})", file=sys.stderr)
+    return error is None
+
+
 def record_rollouts(players: dict[str, tuple[object, Env]], path: Path, application_id: str, recording_id: str,
                     episodes: int = 1, lane: int = 0, lanes: int = 1) -> Summary:
-    """Record each named (agent, env) pair into one .rrd file, written atomically.
+    """Play fresh episodes of each named (agent, env) pair and record them into one .rrd file.
 
     Agents hold `lanes` seeds (1: a saved policy) and lane `lane` plays. Give every env the same
     seed to compare agents from the same initial states.
     """
     began = time.perf_counter()
     envs = [env for _, env in players.values()]
-    error = rendering_error(envs[0])
-    if error is not None:
-        print(f"harness: warning: no camera frames, recording the 3D scene only ({error})", file=sys.stderr)
+    camera = camera_available(envs[0])
     stride = max(env.episode_steps for env in envs) + 1
-    rollouts = [play(agent, env, name, episodes, stride, error is None, lane, lanes)
-                for name, (agent, env) in players.items()]
-    bp = blueprint(list(players), error is None, any(r.log_prob for r in rollouts))
-
-    def write(tmp: str) -> None:
-        rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        rec.save(tmp, default_blueprint=bp)
-        for rollout, env in zip(rollouts, envs):
-            log_scene(rec, env.physics.model.ptr, rollout.name)
-            log_rollout(rec, rollout, env)
-        rec.flush()
-        rec.disconnect()
-
-    store.atomic_write(path, write)
-    return Summary(path, sum(len(r.rewards) for r in rollouts), sum(len(r.frames) for r in rollouts),
+    rollouts = []
+    for name, (agent, env) in players.items():
+        rollout = play(agent, env, name, episodes, stride, camera, lane, lanes)
+        rollout.about = (f"{episodes} fresh evaluation episode(s) of a saved policy ({recording_id}), played "
+                         "for this recording: they are not episodes the run scored in evals.parquet.")
+        rollouts.append((rollout, env))
+    write(path, rollouts, application_id, recording_id, camera)
+    return Summary(path, sum(len(r.rewards) for r, _ in rollouts), sum(len(r.frames) for r, _ in rollouts),
                    time.perf_counter() - began)
 
 
 def record_rollout(agent, env: Env, path: Path, application_id: str, recording_id: str, episodes: int = 1,
                    name: str = "agent", lane: int = 0, lanes: int = 1) -> Summary:
-    """Record evaluation episodes of lane `lane` of an agent of `lanes` seeds in `env`, under prefix `name`.
-
-    The env's random state advances by `episodes` resets: pass a fresh env, not one whose later
-    episodes must stay as they were.
-    """
+    """Record fresh evaluation episodes of lane `lane` of an agent of `lanes` seeds in `env`, under prefix `name`."""
     return record_rollouts({name: (agent, env)}, path, application_id, recording_id, episodes, lane, lanes)
 
 
@@ -354,11 +417,14 @@ def parse_step(step: str) -> int | None:
 
 
 def load_player(run: Path, step: int | None) -> tuple[object, Env, dict, int]:
-    """A run's saved policy and its evaluation env (the run's eval env seed), with config and step."""
+    """A run's saved policy and an env of the seed's own recording stream, with config and step.
+
+    The episodes it plays are new ones, not those the run scored (the file says so).
+    """
     agent, step = policy.load(run, step)
     meta = store.read_json(run / "config.json")
     cfg = meta["config"]
-    env = Env(meta["task"], meta["protocol"]["eval_env_seed"], cfg["episode_steps"], cfg["action_repeat"])
+    env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
     return agent, env, meta, step
 
 

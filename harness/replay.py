@@ -14,8 +14,9 @@ class Replay:
     minibatches do not depend on the other seeds of the group.
     """
 
-    def __init__(self, seeds: list[int], capacity: int, obs_dim: int, act_dim: int, device: torch.device) -> None:
-        s = len(seeds)
+    def __init__(self, generators: list[torch.Generator], capacity: int, obs_dim: int, act_dim: int,
+                 device: torch.device) -> None:
+        s = len(generators)
         self.capacity, self.device = capacity, device
         self.data = {
             "obs": torch.zeros(s, capacity, obs_dim, device=device),
@@ -25,7 +26,7 @@ class Replay:
             # 0 only for a terminal state; a time-limit truncation keeps 1 and is bootstrapped.
             "not_done": torch.zeros(s, capacity, device=device),
         }
-        self.generators = [torch.Generator(device=device).manual_seed(seed + 2) for seed in seeds]
+        self.generators = generators
         self.lanes = torch.arange(s, device=device).unsqueeze(1)
         self.pos = 0
         self.size = 0

@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
-from harness import reference, stats, store
+from harness import reference, runstate, stats, store
 from harness.errors import UserError
 
 BUDGETS = {"100k": 100_000, "500k": 500_000, "1M": 1_000_000}
@@ -68,7 +68,7 @@ def read_runs(directory: Path) -> pd.DataFrame:
     rows = []
     for run in store.run_dirs(directory):
         agent, task, seed = (part.split("=", 1)[1] for part in run.parts[-3:])
-        st = store.read_json(run / "status.json") or {}
+        st = runstate.read(run)
         meta = store.read_json(run / "config.json") or {}
         cfg = meta.get("config", {})
         # Runs written before config.json kept its `starts` know only their latest commit.
@@ -461,14 +461,14 @@ def image(path: str, alt: str) -> str:
 
 def runs_section(runs: pd.DataFrame) -> list[str]:
     counts = runs["state"].value_counts()
-    summary = ", ".join(f"{counts[s]} {s}" for s in (*store.STATES, "unknown") if s in counts)
+    summary = ", ".join(f"{counts[s]} {s}" for s in runstate.STATES if s in counts)
     tasks = sorted(runs["task"].unique())
     rows = []
     for agent in ordered(runs["agent"].unique()):
         row = [agent]
         for task in tasks:
             c = runs[(runs["agent"] == agent) & (runs["task"] == task)]["state"].value_counts()
-            row.append(", ".join(f"{c[s]} {s}" for s in (*store.STATES, "unknown") if s in c) or "-")
+            row.append(", ".join(f"{c[s]} {s}" for s in runstate.STATES if s in c) or "-")
         rows.append(row)
     plural = "" if len(runs) == 1 else "s"
     out = ["## Runs", "", f"{len(runs)} run{plural}: {summary}. Seeds per cell and their state:", "",

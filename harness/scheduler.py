@@ -16,7 +16,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from harness import checkpoint, lock, store
+from harness import checkpoint, lock, runstate, store
 from harness.config import config_hash
 from harness.errors import UserError
 from harness.loop import GroupSpec, train_group
@@ -51,7 +51,7 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
                 run = store.run_dir(root, suite.name, agent, task, seed)
                 name = f"{agent}/{task}/seed={seed}"
                 old = store.read_json(run / "config.json")
-                state = (store.read_json(run / "status.json") or {}).get("state")
+                state = runstate.read(run)["state"]
                 if old is not None and old.get("config_hash") != config_hash(cfg) and not force:
                     raise UserError(
                         f"{run} holds results of a different configuration ({config_diff(old['config'], cfg)}); "
@@ -91,7 +91,7 @@ def prepare(groups: list[GroupSpec], force: bool) -> list[Path]:
                             child.unlink()
                     checkpoint.remove(g.checkpoint_path)
                 status = store.read_json(run / "status.json") or {}
-                store.write_status(run, "pending", status.get("step", 0))
+                runstate.write(run, "pending", status.get("step", 0))
             except OSError as e:
                 for r in locked:
                     lock.release(r)
@@ -166,7 +166,7 @@ def mark_failed(spec: GroupSpec, reason: str) -> None:
     for seed in spec.seeds:
         status = store.read_json(spec.run_dir(seed) / "status.json") or {}
         if status.get("state") != "failed":
-            store.write_status(spec.run_dir(seed), "failed", status.get("step", 0), reason=reason)
+            runstate.write(spec.run_dir(seed), "failed", status.get("step", 0), reason=reason)
 
 
 class Display:

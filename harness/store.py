@@ -16,7 +16,6 @@ import shutil
 import subprocess
 import tempfile
 from collections.abc import Callable
-from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
 
@@ -48,7 +47,6 @@ TRAIN_SCHEMA = pa.schema(KEYS + [
     ("steps_per_s", pa.float64()),
     ("wall_time_s", pa.float64()),
 ])
-STATES = ("pending", "running", "done", "failed")
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 PACKAGES = ("torch", "dm-control", "mujoco", "numpy", "pandas", "pyarrow", "rerun-sdk")
@@ -96,12 +94,6 @@ def write_rows(path: Path, rows: list[dict], schema: pa.Schema) -> None:
     """Write rows as a parquet file of exactly `schema` (a column a row lacks is null)."""
     table = pa.Table.from_pylist([{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema)
     atomic_write(path, lambda tmp: pq.write_table(table, tmp))
-
-
-def write_status(run: Path, state: str, step: int, **extra: object) -> None:
-    assert state in STATES
-    now = datetime.now(timezone.utc).isoformat(timespec="seconds")
-    write_json(run / "status.json", {"state": state, "step": step, "updated": now, **extra})
 
 
 def versions() -> dict:

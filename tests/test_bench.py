@@ -13,6 +13,7 @@ from agents import AGENTS
 from harness import bench
 from harness.env import Env
 from harness.loop import autocast
+from harness.seeding import agent_streams, generators
 from harness.replay import Replay
 
 
@@ -23,8 +24,8 @@ def test_update(benchmark, agent, seeds, precision):
     cls, defaults = AGENTS[agent]
     cfg = {**defaults, "precision": precision}
     lanes = list(range(seeds))
-    a = cls(lanes, 24, 6, cfg, torch.device("cpu"))  # walker-run's sizes
-    replay = Replay(lanes, 2000, 24, 6, torch.device("cpu"))
+    a = cls(*agent_streams(lanes), 24, 6, cfg, torch.device("cpu"))  # walker-run's sizes
+    replay = Replay(generators(lanes, "replay"), 2000, 24, 6, torch.device("cpu"))
     for _ in range(2000):
         replay.add(obs=torch.randn(seeds, 24), action=torch.rand(seeds, 6) * 2 - 1, reward=torch.rand(seeds),
                    next_obs=torch.randn(seeds, 24), not_done=torch.ones(seeds))

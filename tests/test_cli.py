@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from conftest import harness_cmd
-from harness import store
+from harness import runstate, store
 
 TINY = ["--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup", "--steps", "400",
         "--set", "eval_every=200", "--set", "init_steps=100", "--set", "episode_steps=100", "--workers", "2"]
@@ -77,7 +77,7 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path):
     suite_dir = tmp_path / "smoke"
     shutil.copytree(out / "smoke", suite_dir)
     unfinished = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
-    store.write_status(unfinished, "pending", 200)
+    runstate.write(unfinished, "pending", 200)
     dest = tmp_path / "committed"
 
     result = harness("export", str(suite_dir), str(dest))

@@ -9,6 +9,7 @@ import torch
 from agents import ddpg, sac, td3
 from agents.nets import LaneLinear, LaneOutput, TwinQ, lane_randn, polyak
 from harness.loop import autocast
+from harness.seeding import agent_streams
 
 CPU = torch.device("cpu")
 
@@ -58,7 +59,7 @@ def test_squashed_log_prob_is_finite_where_tanh_saturates():
 
 
 def test_sac_target_is_clipped_double_q_minus_entropy_term():
-    agent = sac.SAC([0, 1], 3, 2, small(sac.DEFAULTS, alpha=0.3), CPU)
+    agent = sac.SAC(*agent_streams([0, 1]), 3, 2, small(sac.DEFAULTS, alpha=0.3), CPU)
     b = batch(2, 8, 3, 2)
     states = [g.get_state() for g in agent.generators]
     y = agent.target(b["reward"], b["next_obs"], b["not_done"])
@@ -75,7 +76,7 @@ def test_sac_target_is_clipped_double_q_minus_entropy_term():
 
 
 def test_truncated_transitions_bootstrap_and_terminal_ones_do_not():
-    agent = sac.SAC([0], 3, 1, small(sac.DEFAULTS), CPU)
+    agent = sac.SAC(*agent_streams([0]), 3, 1, small(sac.DEFAULTS), CPU)
     b = batch(1, 4, 3, 1)
     terminal = agent.target(b["reward"], b["next_obs"], torch.zeros(1, 4))
     truncated = agent.target(b["reward"], b["next_obs"], torch.ones(1, 4))
@@ -87,7 +88,7 @@ def test_truncated_transitions_bootstrap_and_terminal_ones_do_not():
 # raw -10 gives log std -5, entropy far below it.
 @pytest.mark.parametrize("log_std_bias, direction", [(0.36, -1), (-10.0, +1)])
 def test_alpha_falls_above_target_entropy_and_rises_below(log_std_bias, direction):
-    agent = sac.SAC([0], 3, 2, small(sac.DEFAULTS), CPU)
+    agent = sac.SAC(*agent_streams([0]), 3, 2, small(sac.DEFAULTS), CPU)
     with torch.no_grad():  # push log std to its upper (wide policy) or lower (narrow) bound
         last = agent.actor.net[-1]
         last.weight.zero_()
@@ -102,7 +103,7 @@ def test_alpha_falls_above_target_entropy_and_rises_below(log_std_bias, directio
 
 
 def test_fixed_alpha_stays_fixed():
-    agent = sac.SAC([0], 3, 2, small(sac.DEFAULTS, alpha=0.2, learn_alpha=False), CPU)
+    agent = sac.SAC(*agent_streams([0]), 3, 2, small(sac.DEFAULTS, alpha=0.2, learn_alpha=False), CPU)
     agent.update(batch(1, 16, 3, 2))
     assert agent.log_alpha.exp().item() == pytest.approx(0.2)
 
@@ -142,7 +143,7 @@ class Recorder(torch.nn.Module):
 
 
 def test_td3_target_smoothing_noise_is_clipped_and_actions_stay_in_bounds():
-    agent = td3.TD3([0, 1], 3, 2, small(td3.DEFAULTS, policy_noise=5.0), CPU)
+    agent = td3.TD3(*agent_streams([0, 1]), 3, 2, small(td3.DEFAULTS, policy_noise=5.0), CPU)
     agent.critic_target = Recorder(agent.critic_target)
     b = batch(2, 256, 3, 2)
     agent.target(b["reward"], b["next_obs"], b["not_done"])
@@ -160,7 +161,7 @@ def params(module) -> torch.Tensor:
 
 
 def test_td3_actor_and_targets_update_every_second_critic_step():
-    agent = td3.TD3([0], 3, 2, small(td3.DEFAULTS), CPU)
+    agent = td3.TD3(*agent_streams([0]), 3, 2, small(td3.DEFAULTS), CPU)
     b = batch(1, 16, 3, 2)
     for i in range(1, 7):
         before = [params(m) for m in (agent.actor, agent.actor_target, agent.critic_target, agent.critic)]
@@ -172,7 +173,7 @@ def test_td3_actor_and_targets_update_every_second_critic_step():
 
 
 def test_ddpg_actor_and_targets_update_every_step():
-    agent = ddpg.DDPG([0], 3, 2, small(ddpg.DEFAULTS), CPU)
+    agent = ddpg.DDPG(*agent_streams([0]), 3, 2, small(ddpg.DEFAULTS), CPU)
     b = batch(1, 16, 3, 2)
     for _ in range(3):
         before = [params(m) for m in (agent.actor, agent.actor_target, agent.critic_target)]
@@ -182,7 +183,7 @@ def test_ddpg_actor_and_targets_update_every_step():
 
 
 def test_ddpg_target_uses_target_networks_without_smoothing():
-    agent = ddpg.DDPG([0], 3, 2, small(ddpg.DEFAULTS), CPU)
+    agent = ddpg.DDPG(*agent_streams([0]), 3, 2, small(ddpg.DEFAULTS), CPU)
     b = batch(1, 8, 3, 2)
     y = agent.target(b["reward"], b["next_obs"], b["not_done"])
     with torch.no_grad():
@@ -192,7 +193,7 @@ def test_ddpg_target_uses_target_networks_without_smoothing():
 
 @pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
 def test_evaluation_actions_are_noise_free(module, cls):
-    agent = cls([0, 1], 3, 2, small(module.DEFAULTS), CPU)
+    agent = cls(*agent_streams([0, 1]), 3, 2, small(module.DEFAULTS), CPU)
     obs = torch.randn(2, 3)
     a, b = agent.act(obs, explore=False), agent.act(obs, explore=False)
     assert torch.equal(a, b)
@@ -209,8 +210,8 @@ def test_bf16_actor_step_sees_the_critic_after_its_step(module, cls):
     # forward after a step casts the new weights. The harness's bf16 context must match it; the
     # default cache would hand the actor's loss the critic's pre-step bf16 weights.
     cfg = {**small(module.DEFAULTS), "precision": "bf16"}
-    agent = cls([0, 1], 5, 2, cfg, CPU)
-    reference = cls([0, 1], 5, 2, cfg, CPU)
+    agent = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
+    reference = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
     for opt in (reference.critic_opt, reference.actor_opt):
         step = opt.step
         opt.step = lambda step=step: (step(), torch.clear_autocast_cache())
@@ -247,7 +248,7 @@ def test_bf16_output_layer_keeps_fp32_accuracy_and_the_bf16_gradient(lanes, n_ou
 
 
 def test_bf16_q_values_and_policy_outputs_are_fp32():
-    agent = sac.SAC([0, 1], 5, 2, small(sac.DEFAULTS, precision="bf16"), CPU)
+    agent = sac.SAC(*agent_streams([0, 1]), 5, 2, small(sac.DEFAULTS, precision="bf16"), CPU)
     b = batch(2, 8, 5, 2)
     with autocast({"precision": "bf16"}, CPU):
         q = agent.critic(b["obs"], b["action"])

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from agents import AGENTS
 from harness import cli, config, policy, record
 from harness.env import Env
+from harness.seeding import agent_streams
 
 HARNESS = str(Path(sys.executable).with_name("harness"))
 EPISODE = 30  # control steps per episode in the in-process recordings
@@ -72,7 +73,7 @@ def blueprint_views(views: dict) -> set[tuple[str, str]]:
 
 def small_agent(name: str, env: Env):
     cfg = {**config.defaults(name), "hidden": 32}
-    return AGENTS[name][0]([0], env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
+    return AGENTS[name][0](*agent_streams([0]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
 
 
 @pytest.fixture(scope="module")
@@ -197,8 +198,8 @@ def test_a_lane_of_a_group_agent_plays_as_its_saved_policy(name):
     """The training loop may record lane k of its S-seed agent: same as lane k cut out and loaded alone."""
     env = Env("cartpole-swingup", 0, episode_steps=10)
     cfg = {**config.defaults(name), "hidden": 32}
-    group = AGENTS[name][0]([4, 5], env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
-    alone = AGENTS[name][0]([5], env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
+    group = AGENTS[name][0](*agent_streams([4, 5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
+    alone = AGENTS[name][0](*agent_streams([5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
     alone.actor.load_state_dict(policy.lane_slice(group.actor.state_dict(), 1, 2))
     alone.critic.load_state_dict(policy.lane_slice(group.critic.state_dict(), 1, 2))
     a = record.play(group, Env("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False, lane=1, lanes=2)
@@ -299,3 +300,36 @@ def test_cli_no_saved_policy_or_runs_exits_2(suite_dir, tmp_path, monkeypatch, c
     assert "no saved policy under" in capsys.readouterr().err
     assert main(monkeypatch, str(tmp_path / "nowhere"), "--agent", "sac", "--task", "cartpole-swingup") == 2
     assert "no runs under" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("agent", ["sac", "td3"])
+def test_the_final_recording_is_a_scored_evaluation_episode(tmp_path, agent):
+    """The .rrd written at the final evaluation is that evaluation's episode 0, not a new episode."""
+    import pandas as pd
+
+    from harness import suite
+    from harness.loop import GroupSpec, train_group
+
+    settings = {"steps": 300, "eval_every": 150, "eval_episodes": 3, "episode_steps": 50, "init_steps": 100,
+                "batch_size": 16, "hidden": 16}
+    cfg = suite.load("smoke").config(agent, "cartpole-swingup", settings)
+    train_group(GroupSpec("smoke", agent, "cartpole-swingup", [0, 1], cfg, tmp_path), lambda p: None)
+    for seed in (0, 1):
+        run = tmp_path / "smoke" / "runs" / f"agent={agent}" / "task=cartpole-swingup" / f"seed={seed}"
+        evals = pd.read_parquet(run / "evals.parquet").query("step == 300")
+        _, chunks, _ = read(run / "rollouts" / "step_300.rrd")
+        _, returns = temporal(chunks, f"/{agent}/return", "Scalars:scalars")
+        _, rewards = temporal(chunks, f"/{agent}/reward", "Scalars:scalars")
+        scored = evals.set_index("episode")["return"]
+        assert len(rewards) == 50
+        assert returns[-1][0] == pytest.approx(scored[0], abs=1e-9)
+        assert all(returns[-1][0] != pytest.approx(scored[e], abs=1e-9) for e in (1, 2))  # episodes differ
+        about = static(chunks, f"/{agent}/about")["TextDocument:text"][0]
+        assert "recorded while it was scored" in about and repr(float(scored[0])) in about
+
+
+def test_a_recording_of_a_saved_policy_says_its_episodes_are_fresh(suite_dir):
+    run = suite_dir / "runs" / "agent=td3" / "task=cartpole-swingup" / "seed=0"
+    summary = record.record_run(run, out=run / "fresh.rrd")
+    _, chunks, _ = read(summary.path)
+    assert "not episodes the run scored" in static(chunks, "/td3/about")["TextDocument:text"][0]

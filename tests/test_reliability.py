@@ -26,7 +26,10 @@ from harness.scheduler import plan
 
 RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "2",
        "--steps", "1500", "--workers", "1", "--set", "eval_every=300", "--set", "episode_steps=100",
-       "--set", "init_steps=200", "--set", "hidden=32", "--set", "batch_size=32"]
+       "--set", "init_steps=200", "--set", "hidden=32", "--set", "batch_size=32",
+       # A replay of 500 transitions wraps at step 500, before the first checkpoint (600): every
+       # resume below restores a buffer that has wrapped.
+       "--set", "replay_size=500"]
 
 
 def start(out, ignore_sigint: bool = False) -> subprocess.Popen:
@@ -73,6 +76,8 @@ def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference):
     assert store.read_json(runs(tmp_path)[0] / "status.json")["state"] != "done"
     status = subprocess.run(harness_cmd("status", str(tmp_path / "smoke")), capture_output=True, text=True)
     assert "2 interrupted" in status.stdout
+    from harness import report  # the report sees the same state as `status`
+    assert list(report.read_runs(tmp_path / "smoke")["state"]) == ["interrupted", "interrupted"]
 
     result = subprocess.run(harness_cmd(*RUN, "--out", str(tmp_path)), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr

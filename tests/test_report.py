@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from conftest import harness_cmd
-from harness import report, store
+from harness import report, runstate, store
 from harness.cli import app
 
 SUITE = "synth"
@@ -36,7 +36,7 @@ def make_suite(root: Path) -> Path:
                 meta["group_seeds"] = [0, 1] if seed < 2 else [2, 3]
             store.write_json(run / "config.json", meta)
             if (agent, task, seed) == ("td3", "cartpole-swingup", 3):
-                store.write_status(run, "pending", 0)
+                runstate.write(run, "pending", 0)
                 continue
             last = 300_000 if (agent, task, seed) == ("td3", "reacher-easy", 3) else 500_000
             evals = [{"agent": agent, "task": task, "seed": seed, "step": step, "episode": ep,
@@ -50,7 +50,7 @@ def make_suite(root: Path) -> Path:
                      for i, step in enumerate(range(1000, last + 1, 5000))]
             store.write_rows(run / "evals.parquet", evals, store.EVAL_SCHEMA)
             store.write_rows(run / "train.parquet", train, store.TRAIN_SCHEMA)
-            store.write_status(run, "running" if last < 500_000 else "done", last)
+            runstate.write(run, "running" if last < 500_000 else "done", last)
     return root / SUITE
 
 
@@ -153,8 +153,10 @@ def test_figures_are_written_and_linked(made):
 def test_report_says_which_runs_are_unfinished(made):
     _, path = made
     text = path.read_text()
-    assert "16 runs: 1 pending, 1 running, 14 done." in text
-    assert "| td3 | reacher-easy | 3 | running | 300,000 / 500,000 |" in text
+    # status.json says running, but no live process holds its lock: the report, like `status`,
+    # shows it as interrupted
+    assert "16 runs: 1 pending, 1 interrupted, 14 done." in text
+    assert "| td3 | reacher-easy | 3 | interrupted | 300,000 / 500,000 |" in text
     assert "| td3 | cartpole-swingup | 3 | pending | 0 / 500,000 |" in text
     assert "| sac | cartpole-swingup | 4 | 500,000 / 500,000 |" in text  # the seeds column
 
