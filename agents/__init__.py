@@ -1,17 +1,29 @@
 """The agent registry: suite files and the command line name agents by these keys."""
 
+from dataclasses import dataclass
+
 from agents import ddpg, sac, td3
+from agents.params import Param, defaults, with_defaults
 
-AGENTS: dict[str, tuple[type, dict]] = {
-    "sac": (sac.SAC, sac.DEFAULTS),
-    "sac-fixed": (sac.SAC, {**sac.DEFAULTS, "alpha": 0.2, "learn_alpha": False}),
-    "td3": (td3.TD3, td3.DEFAULTS),
-    "ddpg": (ddpg.DDPG, ddpg.DEFAULTS),
-}
 
-DESCRIPTIONS = {
-    "sac": "SAC, temperature learned toward entropy -dim(A) (Haarnoja et al. 2018b)",
-    "sac-fixed": "SAC, fixed temperature alpha = 0.2 (Haarnoja et al. 2018a)",
-    "td3": "TD3 (Fujimoto et al. 2018)",
-    "ddpg": "DDPG as re-tuned in the TD3 paper, 'OurDDPG' (Fujimoto et al. 2018)",
+@dataclass(frozen=True)
+class AgentSpec:
+    """A named agent: its class, its hyperparameters (defaults and bounds) and what it is."""
+
+    cls: type
+    params: dict[str, Param]
+    description: str
+
+    @property
+    def defaults(self) -> dict:
+        return defaults(self.params)
+
+
+AGENTS: dict[str, AgentSpec] = {
+    "sac": AgentSpec(sac.SAC, sac.PARAMS,
+                     "SAC, temperature learned toward entropy -dim(A) (Haarnoja et al. 2018b)"),
+    "sac-fixed": AgentSpec(sac.SAC, with_defaults(sac.PARAMS, alpha=0.2, learn_alpha=False),
+                           "SAC, fixed temperature alpha = 0.2 (Haarnoja et al. 2018a)"),
+    "td3": AgentSpec(td3.TD3, td3.PARAMS, "TD3 (Fujimoto et al. 2018)"),
+    "ddpg": AgentSpec(ddpg.DDPG, ddpg.PARAMS, "DDPG as re-tuned in the TD3 paper, 'OurDDPG' (Fujimoto et al. 2018)"),
 }

@@ -10,15 +10,13 @@ import copy
 import torch
 
 from agents.nets import DeterministicActor, TwinQ, lane_randn, polyak
+from agents.params import SHARED, Param, defaults
 
-DEFAULTS = {
-    "hidden": 256,
-    "depth": 2,
-    "lr": 3e-4,
-    "gamma": 0.99,
-    "tau": 0.005,
-    "exploration_noise": 0.1,
+PARAMS = {
+    **SHARED,
+    "exploration_noise": Param(0.1, 0, 10),
 }
+DEFAULTS = defaults(PARAMS)
 
 
 class DDPG:

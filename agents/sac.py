@@ -16,18 +16,17 @@ import torch
 import torch.nn.functional as F
 
 from agents.nets import LaneMLP, TwinQ, lane_randn, polyak
+from agents.params import SHARED, Param, defaults
 
-DEFAULTS = {
-    "hidden": 256,
-    "depth": 2,
-    "lr": 3e-4,
-    "gamma": 0.99,
-    "tau": 0.005,
-    "alpha": 0.1,  # initial temperature, as pytorch_sac uses on DMC (rewards in [0, 1])
-    "learn_alpha": True,
-    "log_std_min": -5.0,
-    "log_std_max": 2.0,
+PARAMS = {
+    **SHARED,
+    "alpha": Param(0.1, 0, 1e4, low_open=True),  # initial temperature, as pytorch_sac uses on DMC (rewards in [0, 1])
+    "learn_alpha": Param(True),
+    # log std bounds of the policy; log_std_min < log_std_max is checked with the whole config
+    "log_std_min": Param(-5.0, -20, 5),
+    "log_std_max": Param(2.0, -20, 5),
 }
+DEFAULTS = defaults(PARAMS)
 
 
 def squashed_log_prob(u: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:

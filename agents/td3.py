@@ -10,18 +10,16 @@ import copy
 import torch
 
 from agents.nets import DeterministicActor, TwinQ, lane_randn, polyak
+from agents.params import SHARED, Param, defaults
 
-DEFAULTS = {
-    "hidden": 256,
-    "depth": 2,
-    "lr": 3e-4,
-    "gamma": 0.99,
-    "tau": 0.005,
-    "exploration_noise": 0.1,
-    "policy_noise": 0.2,
-    "noise_clip": 0.5,
-    "policy_delay": 2,
+PARAMS = {
+    **SHARED,
+    "exploration_noise": Param(0.1, 0, 10),
+    "policy_noise": Param(0.2, 0, 10),
+    "noise_clip": Param(0.5, 0, 10),
+    "policy_delay": Param(2, 1, 1000),
 }
+DEFAULTS = defaults(PARAMS)
 
 
 class TD3:

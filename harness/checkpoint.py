@@ -2,13 +2,13 @@
 
 A group checkpoint is a folder: `state.pt` (weights, optimizers, generators, counters, the
 stored rows), one `.npy` file per replay field, and `manifest.json` with the SHA-256 of each.
-The replay goes to `.npy` straight from the buffer, never through an in-memory copy, so a
-checkpoint of a 3 GB humanoid replay costs no extra 3 GB. Saving keeps the previous good
+The replay goes to `.npy` straight from the buffer and comes back straight into it (`NpyFile`),
+never through an in-memory copy, so saving or resuming a 2 GB humanoid replay costs no extra 2 GB. Saving keeps the previous good
 checkpoint as `<name>.prev` until the new one is complete; a torn or corrupt checkpoint fails
 its checksum and the previous one is used, with a warning.
 
-Loading uses `torch.load(weights_only=True)` and `np.load(allow_pickle=False)`: a checkpoint
-from someone else's results folder holds tensors and plain data, never code.
+Loading uses `torch.load(weights_only=True)` and reads `.npy` files of plain dtypes only: a
+checkpoint from someone else's results folder holds tensors and plain data, never code.
 """
 
 import hashlib
@@ -77,7 +77,9 @@ def save(path: Path, state: dict, arrays: dict[str, torch.Tensor]) -> None:
     new, prev = _siblings(path)
     shutil.rmtree(new, ignore_errors=True)
     new.mkdir(parents=True)
-    torch.save(state, new / "state.pt")
+    buffer = io.BytesIO()  # serialised in memory (no replay in it: small), so a full disk is an OSError
+    torch.save(state, buffer)
+    (new / "state.pt").write_bytes(buffer.getvalue())
     for name, tensor in arrays.items():
         np.save(new / f"{name}.npy", tensor.detach().cpu().numpy(), allow_pickle=False)
     digests = {}
@@ -92,7 +94,33 @@ def save(path: Path, state: dict, arrays: dict[str, torch.Tensor]) -> None:
     os.replace(new, path)
 
 
-def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]] | None:
+class NpyFile:
+    """A checkpoint's `.npy` array, read straight into memory the caller owns, one seed (the first
+    dimension's slice) at a time: neither a memory map nor a copy, so a resume's peak memory is
+    the replay itself. An array of Python objects (pickles) is refused when the file is opened."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            self.shape, fortran, self.dtype = read_header(f)
+            self.offset = f.tell()
+        if fortran or self.dtype.hasobject or not self.shape:
+            raise ValueError(f"{path.name} is not a plain C-ordered array")
+
+    def read_lane(self, lane: int, out: np.ndarray) -> None:
+        """Copy `array[lane]` into `out`, a C-contiguous array of the same shape and dtype."""
+        if out.shape != self.shape[1:] or out.dtype != self.dtype or not out.flags.c_contiguous:
+            raise ValueError(f"{self.path.name}: lane of shape {self.shape[1:]} {self.dtype} does not fit "
+                             f"{out.shape} {out.dtype}")
+        with open(self.path, "rb") as f:
+            f.seek(self.offset + lane * out.nbytes)
+            if f.readinto(memoryview(out).cast("B")) != out.nbytes:
+                raise ValueError(f"{self.path.name} is shorter than its header says")
+
+
+def _read(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
     if not path.is_dir():
         return None
     try:
@@ -105,15 +133,14 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]] | None:
         return None
     try:
         state = torch.load(path / "state.pt", weights_only=True)
-        arrays = {f.removesuffix(".npy"): np.load(path / f, mmap_mode="r", allow_pickle=False)
-                  for f in digests if f.endswith(".npy")}
+        arrays = {f.removesuffix(".npy"): NpyFile(path / f) for f in digests if f.endswith(".npy")}
     except (pickle.UnpicklingError, ValueError) as e:
         warnings.warn(f"checkpoint {path} holds more than weights and plain data; refusing it: {e}", stacklevel=3)
         return None
     return state, arrays
 
 
-def load(path: Path) -> tuple[dict, dict[str, np.ndarray]] | None:
+def load(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
     """The newest intact group checkpoint at `path` (or its `.prev`): (state, replay arrays)."""
     found = _read(path)
     if found is None:

@@ -1,6 +1,7 @@
 """The `harness` command line: run, list, status."""
 
 import sys
+import warnings
 from pathlib import Path
 from typing import Annotated
 
@@ -17,6 +18,9 @@ console = Console()
 
 
 def parse_seeds(seeds: int | None, seed_list: str | None, default: int) -> list[int]:
+    from harness.seeding import MAX_SEED
+    from harness.suite import MAX_SEEDS
+
     if seeds is not None and seed_list is not None:
         raise UserError("give --seeds or --seed-list, not both")
     if seed_list is not None:
@@ -24,12 +28,12 @@ def parse_seeds(seeds: int | None, seed_list: str | None, default: int) -> list[
             out = [int(s) for s in seed_list.split(",") if s.strip()]
         except ValueError:
             raise UserError(f"--seed-list must be comma-separated integers, got {seed_list!r}") from None
-        if not out or min(out) < 0 or len(set(out)) != len(out):
-            raise UserError(f"--seed-list must be distinct non-negative integers, got {seed_list!r}")
+        if not out or min(out) < 0 or max(out) > MAX_SEED or len(set(out)) != len(out) or len(out) > MAX_SEEDS:
+            raise UserError(f"--seed-list must be 1 to {MAX_SEEDS} distinct integers in 0..{MAX_SEED}, got {seed_list!r}")
         return out
     n = default if seeds is None else seeds
-    if n <= 0:
-        raise UserError(f"--seeds must be positive, got {n}")
+    if not 1 <= n <= MAX_SEEDS:
+        raise UserError(f"--seeds must be in 1..{MAX_SEEDS}, got {n}")
     return list(range(n))
 
 
@@ -49,9 +53,14 @@ def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> 
     if given is None:
         return valid
     names = [n.strip() for n in given.split(",") if n.strip()]
+    if not names:
+        raise UserError(f"--{kind}s names no {kind}; give a comma-separated list, e.g. {','.join(valid[:2])}")
     for n in names:
         if n not in allowed:
             raise unknown(kind, n, allowed)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UserError(f"--{kind}s names {', '.join(twice)} more than once")
     return names
 
 
@@ -81,7 +90,7 @@ def run(
     tasks: Annotated[str | None, typer.Option(help="comma-separated tasks (any DMC domain-task)")] = None,
     steps: Annotated[int | None, typer.Option(help="environment steps per run, overriding the suite")] = None,
     set_: Annotated[list[str], typer.Option("--set", help="key=value hyperparameter override, repeatable")] = [],
-    out: Annotated[Path, typer.Option(help="results root; the suite's results go to OUT/<suite>/")] = Path("results"),
+    out: Annotated[str, typer.Option(help="results root; the suite's results go to OUT/<suite>/")] = "results",
     workers: Annotated[int | None, typer.Option(help="parallel run groups here (default: CPU cores)")] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda")] = "cpu",
     dry_run: Annotated[bool, typer.Option(help="print the grid and what would be skipped, run nothing")] = False,
@@ -99,6 +108,9 @@ def run(
     from harness import suite as suites
     from harness.env import TASKS
 
+    if not out.strip():  # Path("") would be the working directory
+        raise UserError("--out is empty; give a results folder, e.g. --out results")
+    root = Path(out)
     s = suites.load(suite)
     seed_ids = parse_seeds(seeds, seed_list, s.seeds)
     agent_names = pick("agent", agents, s.agents, list(AGENTS))
@@ -120,7 +132,7 @@ def run(
     n_workers = scheduler.default_workers() if workers is None else workers
     if n_workers <= 0:
         raise UserError(f"--workers must be positive, got {n_workers}")
-    p = scheduler.plan(s, seed_ids, agent_names, task_names, overrides, out, force, retry_failed, device)
+    p = scheduler.plan(s, seed_ids, agent_names, task_names, overrides, root, force, retry_failed, device)
 
     table = Table(title=f"suite {s.name}: {len(p.groups)} run groups to train, {len(p.skipped)} runs skipped")
     for col in ("agent", "task", "seeds", "steps"):
@@ -130,7 +142,11 @@ def run(
     console.print(table)
     for line in p.skipped:
         console.print(f"skip {line}")
-    if dry_run or not p.groups:
+    if dry_run:
+        return
+    for path in scheduler.sweep_checkpoints(root, s.name, agent_names, task_names):
+        console.print(f"removed {path}, left behind by a group whose runs are done", soft_wrap=True)
+    if not p.groups:
         return
     locked = scheduler.prepare(p.groups, force)
     if executor == "ray":
@@ -139,19 +155,24 @@ def run(
         errors, interrupted = run_ray(p.groups, address, console, locked, ray_cpus, ray_gpus)
     else:
         errors, interrupted = scheduler.run_local(p.groups, min(n_workers, len(p.groups)), console, locked)
-    console.print(f"results in {out / s.name}")
+    console.print(f"results in {root / s.name}")
+    full = [e.removeprefix(scheduler.DISK_FULL_MARK) for e in errors if e.startswith(scheduler.DISK_FULL_MARK)]
+    if full:
+        print(f"harness: error: {full[0]}; make space and run the same command to resume "
+              "(every run keeps its last checkpoint)", file=sys.stderr)
+        raise typer.Exit(1)
     if interrupted:
         console.print("stopped; run the same command again to resume")
         raise typer.Exit(130)
     if errors:
-        console.print(f"[red]{len(errors)} run group(s) failed[/red]; see `harness status {out / s.name}`")
+        console.print(f"[red]{len(errors)} run group(s) failed[/red]; see `harness status {root / s.name}`")
         raise typer.Exit(1)
 
 
 @app.command("list")
 def list_() -> None:
     """Suites, agents and tasks."""
-    from agents import DESCRIPTIONS
+    from agents import AGENTS
     from harness import suite as suites
     from harness.env import TASKS
 
@@ -159,8 +180,8 @@ def list_() -> None:
     for name in suites.available():
         console.print(f"  {name:10} {suites.load(name).description}")
     console.print("[bold]agents[/bold]")
-    for name, text in DESCRIPTIONS.items():
-        console.print(f"  {name:10} {text}")
+    for name, spec in AGENTS.items():
+        console.print(f"  {name:10} {spec.description}")
     console.print("[bold]tasks[/bold] (any DeepMind Control domain-task)")
     console.print("  " + ", ".join(TASKS))
 
@@ -175,9 +196,9 @@ def status(directory: Annotated[Path, typer.Argument(help="a suite's results fol
     counts: dict[str, int] = {}
     for run in runs:
         st = runstate.read(run)
-        agent, task, seed = (part.split("=", 1)[1] for part in run.parts[-3:])
+        agent, task, seed = store.run_id(run)
         last = st.get("last_eval_return")
-        table.add_row(agent, task, seed, st["state"], f"{st.get('step', 0):,}",
+        table.add_row(agent, task, str(seed), st["state"], f"{st['step']:,}",
                       "-" if last is None else f"{last:.1f}", st.get("reason", "")[:80])
         counts[st["state"]] = counts.get(st["state"], 0) + 1
     console.print(table)
@@ -280,7 +301,12 @@ def bench(
     console.print(table)
 
 
+def one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"harness: warning: {message}", file=sys.stderr)
+
+
 def main() -> None:
+    warnings.showwarning = one_line_warning
     try:
         app()
     except UserError as e:

@@ -9,38 +9,41 @@ import json
 import tomllib
 
 from agents import AGENTS
+from agents.params import Param
 from harness import seeding
 from harness.errors import UserError, unknown
 
-LOOP_DEFAULTS = {
-    "steps": 1_000_000,          # environment control steps per run
-    "eval_every": 10_000,
-    "eval_episodes": 10,
-    "episode_steps": 1000,       # DMC's time limit, a truncation
-    "action_repeat": 1,
-    "init_steps": 10_000,        # uniform-random actions before updates start
-    "batch_size": 256,
-    "replay_size": 1_000_000,
-    "updates_per_step": 1,
-    "precision": "fp32",
-    "checkpoint_every": 0,       # environment steps between checkpoints; 0: at each evaluation
-    "record": True,              # keep Rerun recordings of rollouts (needs no GPU; frames where GL works)
-    "record_every": 0,           # also record at every k-th evaluation; 0: at the final one only
+MAX_STEPS = 100_000_000  # a billion-step run is a typo here, not an experiment
+
+LOOP_PARAMS = {
+    "steps": Param(1_000_000, 1, MAX_STEPS),        # environment control steps per run
+    "eval_every": Param(10_000, 1, MAX_STEPS),
+    "eval_episodes": Param(10, 1, 1000),
+    "episode_steps": Param(1000, 1, 1_000_000),     # DMC's time limit, a truncation
+    "action_repeat": Param(1, 1, 1000),
+    "init_steps": Param(10_000, 0, MAX_STEPS),      # uniform-random actions before updates start
+    "batch_size": Param(256, 1, 65_536),
+    "replay_size": Param(1_000_000, 1, 10_000_000),
+    "updates_per_step": Param(1, 1, 1000),
+    "precision": Param("fp32", choices=("fp32", "bf16")),
+    "checkpoint_every": Param(0, 0, MAX_STEPS),     # environment steps between checkpoints; 0: at each evaluation
+    "record": Param(True),                          # keep Rerun recordings of a scored evaluation episode
+    "record_every": Param(0, 0, MAX_STEPS),         # also record at every k-th evaluation; 0: at the final one only
     # How every random stream derives from the seed (harness/seeding.py). A key of the config,
     # so results made under an earlier scheme differ in their hash and are never mixed with these.
-    "seeding": seeding.SCHEME,
+    "seeding": Param(seeding.SCHEME, choices=(seeding.SCHEME,)),
 }
 
-CHOICES = {"precision": ("fp32", "bf16"), "seeding": (seeding.SCHEME,)}
-POSITIVE = {"steps", "eval_every", "eval_episodes", "episode_steps", "action_repeat", "batch_size",
-            "replay_size", "updates_per_step", "hidden", "depth", "policy_delay", "alpha", "lr"}
-NON_NEGATIVE = {"init_steps", "record_every", "checkpoint_every"}
+
+def params(agent: str) -> dict[str, Param]:
+    """Every key of an agent's runs, with its default and bounds."""
+    if agent not in AGENTS:
+        raise unknown("agent", agent, list(AGENTS))
+    return {**LOOP_PARAMS, **AGENTS[agent].params}
 
 
 def defaults(agent: str) -> dict:
-    if agent not in AGENTS:
-        raise unknown("agent", agent, list(AGENTS))
-    return {**LOOP_DEFAULTS, **AGENTS[agent][1]}
+    return {key: p.default for key, p in params(agent).items()}
 
 
 def parse_value(text: str) -> object:
@@ -51,8 +54,9 @@ def parse_value(text: str) -> object:
         return text
 
 
-def coerce(key: str, value: object, default: object, where: str) -> object:
-    """Check `value` against the type of the key's default; ints are accepted for floats."""
+def coerce(key: str, value: object, param: Param, where: str) -> object:
+    """Check `value` against the type of the key's default and its bounds; ints are accepted for floats."""
+    default = param.default
     if isinstance(default, bool):
         ok = isinstance(value, bool)
     elif isinstance(default, int):
@@ -64,26 +68,25 @@ def coerce(key: str, value: object, default: object, where: str) -> object:
         ok = isinstance(value, str)
     if not ok:
         raise UserError(f"{where}: {key} must be {type(default).__name__}, got {value!r}")
-    if key in CHOICES and value not in CHOICES[key]:
-        raise UserError(f"{where}: {key} must be one of {', '.join(CHOICES[key])}, got {value!r}")
-    if key in POSITIVE and value <= 0:
-        raise UserError(f"{where}: {key} must be positive, got {value}")
-    if key in NON_NEGATIVE and value < 0:
-        raise UserError(f"{where}: {key} must be >= 0, got {value}")
+    if not param.accepts(value):
+        raise UserError(f"{where}: {key} must be {param.valid()}, got {value!r}")
     return value
 
 
 def resolve(agent: str, layers: list[tuple[str, dict]]) -> dict:
     """Apply override layers (lowest precedence first) to the agent's defaults, checking each key."""
+    spec = params(agent)
     cfg = defaults(agent)
     for where, layer in layers:
         for key, value in layer.items():
             if key not in cfg:
                 raise unknown(f"key for agent {agent} in {where}:", key, sorted(cfg))
-            cfg[key] = coerce(key, value, cfg[key], where)
+            cfg[key] = coerce(key, value, spec[key], where)
     for key in ("episode_steps", "eval_every", "steps"):
         if cfg[key] % cfg["action_repeat"]:
             raise UserError(f"{key} ({cfg[key]}) must be a multiple of action_repeat ({cfg['action_repeat']})")
+    if "log_std_min" in cfg and cfg["log_std_min"] >= cfg["log_std_max"]:
+        raise UserError(f"log_std_min ({cfg['log_std_min']:g}) must be below log_std_max ({cfg['log_std_max']:g})")
     return cfg
 
 

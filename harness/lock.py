@@ -5,6 +5,7 @@ owner is gone — a dead process on this host, or no heartbeat for STALE_S secon
 host — is taken over, so a run killed with SIGKILL never stays locked.
 """
 
+import fcntl
 import json
 import os
 import socket
@@ -13,6 +14,7 @@ from pathlib import Path
 
 STALE_S = 60.0
 NAME = "lock.json"
+GUARD = ".lock.guard"  # flocked while a process checks and takes the lock
 
 
 def _me() -> dict:
@@ -29,39 +31,49 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def holder(run: Path) -> dict | None:
-    """The live owner of a run's lock, or None if it is free or stale."""
-    path = Path(run) / NAME
+def _owner(path: Path) -> tuple[dict, float] | None:
+    """The lock file's owner and age in seconds; None if there is none or it is not a lock."""
     try:
         owner = json.loads(path.read_text())
         age = time.time() - path.stat().st_mtime
-    except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
-    if owner.get("host") == socket.gethostname():
+    if not (isinstance(owner, dict) and isinstance(owner.get("host"), str) and isinstance(owner.get("pid"), int)):
+        return None  # names no process that could be alive: as good as stale
+    return owner, age
+
+
+def holder(run: Path) -> dict | None:
+    """The live owner of a run's lock, or None if it is free or stale."""
+    found = _owner(Path(run) / NAME)
+    if found is None:
+        return None
+    owner, age = found
+    if owner["host"] == socket.gethostname():
         return owner if _alive(owner["pid"]) and age < STALE_S * 10 else None
     return owner if age < STALE_S else None
 
 
 def acquire(run: Path) -> dict | None:
-    """Take the lock of a run; returns None on success, else the owner who holds it."""
+    """Take the lock of a run; returns None on success, else the owner who holds it.
+
+    The check and the take happen under an exclusive `flock` of a guard file beside the lock,
+    so of several processes that find the same stale lock exactly one takes it over (the
+    kernel drops a dead process's flock, so the guard itself can never go stale).
+    """
     path = Path(run) / NAME
     path.parent.mkdir(parents=True, exist_ok=True)
     mine = _me()
-    try:
-        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)  # os.open's default, 0o777, makes it executable
-    except FileExistsError:
+    with open(path.with_name(GUARD), "a") as guard:
+        fcntl.flock(guard, fcntl.LOCK_EX)
         owner = holder(run)
         if owner is not None and (owner["host"], owner["pid"]) != (mine["host"], mine["pid"]):
             return owner
         tmp = path.with_name(f".{NAME}.{os.getpid()}")
-        tmp.write_text(json.dumps(mine))
-        os.replace(tmp, path)  # take over a stale lock
-    else:
+        fd = os.open(tmp, os.O_CREAT | os.O_TRUNC | os.O_WRONLY, 0o666)  # os.open's default, 0o777, makes it executable
         with os.fdopen(fd, "w") as f:
             f.write(json.dumps(mine))
-    current = json.loads(path.read_text())
-    if (current["host"], current["pid"]) != (mine["host"], mine["pid"]):
-        return current  # another process took it over at the same moment
+        os.replace(tmp, path)
     return None
 
 
@@ -74,9 +86,6 @@ def heartbeat(run: Path) -> None:
 
 def release(run: Path) -> None:
     path = Path(run) / NAME
-    try:
-        owner = json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return
-    if (owner.get("host"), owner.get("pid")) == (socket.gethostname(), os.getpid()):
+    found = _owner(path)
+    if found is not None and (found[0]["host"], found[0]["pid"]) == (socket.gethostname(), os.getpid()):
         path.unlink(missing_ok=True)

@@ -19,9 +19,13 @@ import torch
 from agents import AGENTS
 from harness import checkpoint, policy, runstate, seeding, store
 from harness.config import config_hash
+from harness.errors import UserError
 from harness.env import Env
 from harness.malloc import keep_freed_memory
 from harness.replay import Replay
+
+# 2: the replay keeps each observation once (frames); format 1 kept obs and next_obs.
+CHECKPOINT_FORMAT = 2
 
 
 @dataclass
@@ -43,8 +47,7 @@ class GroupSpec:
 
     @property
     def checkpoint_path(self) -> Path:
-        seeds = ",".join(map(str, self.seeds))
-        return Path(self.root) / self.suite / "checkpoints" / f"{self.agent}_{self.task}_seeds={seeds}"
+        return store.checkpoint_dir(self.root, self.suite, self.agent, self.task, self.seeds)
 
 
 @dataclass
@@ -127,10 +130,11 @@ class RunGroup:
         self.eval_envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
                           for s in seeds]
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
-        self.agent = AGENTS[spec.agent][0](*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim, cfg, self.device)
+        self.agent = AGENTS[spec.agent].cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim,
+                                            cfg, self.device)
         capacity = min(cfg["replay_size"], cfg["steps"] // cfg["action_repeat"])
         self.replay = Replay(seeding.generators(seeds, "replay", self.device), capacity, self.obs_dim,
-                             self.act_dim, self.device)
+                             self.act_dim, self.device, cfg["episode_steps"] // cfg["action_repeat"])
         self.explore_gens = seeding.generators(seeds, "explore")
         self.cast = autocast(cfg, self.device)
         self.hash = config_hash(cfg)
@@ -147,7 +151,7 @@ class RunGroup:
 
     def save_checkpoint(self) -> None:
         checkpoint.save(self.spec.checkpoint_path, {
-            "config_hash": self.hash, "step": self.step, "episodes": self.episodes,
+            "format": CHECKPOINT_FORMAT, "config_hash": self.hash, "step": self.step, "episodes": self.episodes,
             "elapsed": self.wall_time(), "failed": self.failed,
             "agent": checkpoint.capture(self.agent.parts()), "replay": self.replay.state(),
             "explore_gens": [g.get_state() for g in self.explore_gens],
@@ -161,6 +165,10 @@ class RunGroup:
         if found is None or found[0]["config_hash"] != self.hash:
             return False
         saved, arrays = found
+        if saved.get("format") != CHECKPOINT_FORMAT:
+            raise UserError(f"{self.spec.checkpoint_path} was written by an older harness (checkpoint format "
+                            f"{saved.get('format', 1)}, this one reads {CHECKPOINT_FORMAT}); resume it with the commit "
+                            "named in its runs' config.json, or use --force to start over")
         checkpoint.restore(self.agent.parts(), saved["agent"])
         self.replay.load(saved["replay"], arrays)
         for g, s in zip(self.explore_gens, saved["explore_gens"]):
@@ -187,7 +195,7 @@ class RunGroup:
                  "torch_threads": torch.get_num_threads()}
         for seed in spec.seeds:
             path = spec.run_dir(seed) / "config.json"
-            starts = (store.read_json(path) or {}).get("starts", []) if self.step else []
+            starts = (store.read_config(path.parent) or {}).get("starts", []) if self.step else []
             store.write_json(path, {
                 "suite": spec.suite, "agent": spec.agent, "task": spec.task, "seed": seed,
                 "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
@@ -323,7 +331,8 @@ class RunGroup:
                 needs_reset[k] = st.last
             self.replay.add(obs=obs_t, action=action.to(self.device), reward=torch.as_tensor(reward, device=self.device),
                             next_obs=torch.as_tensor(next_obs, device=self.device),
-                            not_done=torch.as_tensor(not_done, device=self.device))
+                            not_done=torch.as_tensor(not_done, device=self.device),
+                            last=torch.as_tensor(needs_reset, device=self.device))
             obs = next_obs
             ep_return += reward
             ep_len += repeat
@@ -417,7 +426,15 @@ def train_group(spec: GroupSpec, report: Callable[[Progress], None],
                 should_stop: Callable[[], bool] = lambda: False) -> bool:
     """Train (or resume) one run group; returns False if it stopped early at `should_stop`."""
     group = RunGroup(spec, report)
-    if group.load_checkpoint():
+    try:
+        resumed = group.load_checkpoint()
+    except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+        # The checksum held, but the content is not this group's state: skip it, as a corrupt one.
+        report(Progress(spec.name, 0, spec.config["steps"], 0.0, event=f"warning: checkpoint "
+                        f"{spec.checkpoint_path} does not hold this group's state ({type(e).__name__}: {e}); "
+                        "ignoring it and starting from step 0"))
+        group, resumed = RunGroup(spec, report), False
+    if resumed:
         report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"resumed at step {group.step}"))
     group.write_configs()
     for seed in spec.seeds:

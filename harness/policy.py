@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 
 from agents import AGENTS
-from harness import checkpoint, seeding, store
+from harness import checkpoint, config, seeding, store
 from harness.env import Env
 from harness.errors import UserError
 
@@ -37,7 +37,7 @@ def steps(run: Path) -> list[int]:
 
 def load(run: Path, step: int | None = None, device: str = "cpu"):
     """A single-seed agent holding the policy a run saved at `step` (default: the latest)."""
-    meta = store.read_json(run / "config.json")
+    meta = store.read_config(run)
     saved = steps(run)
     if meta is None or not saved:
         raise UserError(f"no saved policy under {run}")
@@ -47,11 +47,15 @@ def load(run: Path, step: int | None = None, device: str = "cpu"):
     state = checkpoint.read_file(run / "policy" / f"step_{step}.pt")
     if state is None:
         raise UserError(f"policy file for step {step} in {run} is unreadable")
-    cfg = meta["config"]
-    env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
-    seeds = [meta["seed"]]  # the generators are unused: the weights are loaded, the policy acts deterministically
-    agent = AGENTS[meta["agent"]][0](*seeding.agent_streams(seeds),
-                                     env.obs_dim, env.act_dim, cfg, torch.device(device))
-    agent.actor.load_state_dict(state["actor"])
-    agent.critic.load_state_dict(state["critic"])
+    where = str(run / "config.json")
+    cfg = config.resolve(str(meta.get("agent")), [(where, meta["config"])])  # every key and bound checked
+    try:
+        env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
+        seeds = [meta["seed"]]  # unused generators: the weights are loaded, the policy acts deterministically
+        agent = AGENTS[meta["agent"]].cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
+                                          torch.device(device))
+        agent.actor.load_state_dict(state["actor"])
+        agent.critic.load_state_dict(state["critic"])
+    except (KeyError, TypeError, RuntimeError) as e:
+        raise UserError(f"{run / 'policy' / f'step_{step}.pt'} does not fit {where}: {e}".splitlines()[0]) from None
     return agent, step

@@ -422,9 +422,9 @@ def load_player(run: Path, step: int | None) -> tuple[object, Env, dict, int]:
     The episodes it plays are new ones, not those the run scored (the file says so).
     """
     agent, step = policy.load(run, step)
-    meta = store.read_json(run / "config.json")
-    cfg = meta["config"]
-    env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
+    meta = store.read_config(run)
+    env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), agent.cfg["episode_steps"],
+              agent.cfg["action_repeat"])
     return agent, env, meta, step
 
 
@@ -433,7 +433,8 @@ def record_run(run: Path, step: int | None = None, out: Path | None = None, epis
     agent, env, meta, step = load_player(run, step)
     path = out or run / "rollouts" / f"step_{step}.rrd"
     recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}"
-    return record_rollouts({meta["agent"]: (agent, env)}, path, f"harness-{meta['suite']}", recording_id, episodes)
+    return record_rollouts({meta["agent"]: (agent, env)}, path, f"harness-{meta.get('suite', 'results')}",
+                           recording_id, episodes)
 
 
 def record_compare(directory: Path, task: str, seed: int, step: int | None = None, out: Path | None = None,
@@ -450,7 +451,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
         steps.append(f"{meta['agent']}={n}")
     path = out or directory / "rollouts" / f"compare_{task}_seed={seed}_step_{'latest' if step is None else step}.rrd"
     recording_id = f"compare/{task}/seed={seed}/{','.join(steps)}"
-    return record_rollouts(players, path, f"harness-{meta['suite']}", recording_id, episodes)
+    return record_rollouts(players, path, f"harness-{meta.get('suite', 'results')}", recording_id, episodes)
 
 
 def find_run(directory: Path, agent: str, task: str, seed: int) -> Path:

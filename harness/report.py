@@ -8,6 +8,7 @@ runs got that far; "final" is each (agent, task)'s furthest evaluation.
     <out>/report.md  <out>/figures/*.png|svg  <out>/tables/*.csv
 """
 
+import warnings
 import zlib
 from collections.abc import Iterable
 from datetime import datetime, timezone
@@ -67,9 +68,13 @@ def read_runs(directory: Path) -> pd.DataFrame:
     """One row per run folder: state, step and reason from status.json, planned steps from config.json."""
     rows = []
     for run in store.run_dirs(directory):
-        agent, task, seed = (part.split("=", 1)[1] for part in run.parts[-3:])
+        agent, task, seed = store.run_id(run)
         st = runstate.read(run)
-        meta = store.read_json(run / "config.json") or {}
+        try:
+            meta = store.read_config(run) or {}
+        except UserError as e:
+            warnings.warn(f"{e}; the run is shown without its configuration", stacklevel=2)
+            meta = {}
         cfg = meta.get("config", {})
         # Runs written before config.json kept its `starts` know only their latest commit.
         starts = meta.get("starts") or [{"git_commit": meta.get("git_commit"), "machine": {}}]
@@ -79,8 +84,8 @@ def read_runs(directory: Path) -> pd.DataFrame:
                      "device": meta.get("device", ""),
                      # Runs written before config.json kept `group_seeds` count as one group per cell.
                      "group": ",".join(map(str, meta.get("group_seeds", []))),
-                     "commits": " ".join(dict.fromkeys((s["git_commit"] or "?")[:8] for s in starts)),
-                     "cpus": "; ".join(dict.fromkeys(s["machine"].get("cpu", "?") for s in starts))})
+                     "commits": " ".join(dict.fromkeys(str(s.get("git_commit") or "?")[:8] for s in starts)),
+                     "cpus": "; ".join(dict.fromkeys(str((s.get("machine") or {}).get("cpu", "?")) for s in starts))})
     return pd.DataFrame(rows)
 
 

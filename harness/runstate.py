@@ -27,10 +27,27 @@ def write(run: Path, state: str, step: int, **extra: object) -> None:
 
 
 def read(run: Path) -> dict:
-    """status.json with its `state` as a reader must see it (see the module's table)."""
+    """status.json with its `state` as a reader must see it (see the module's table); a status.json
+    that is missing or malformed reads as `unknown`, with what is wrong as its reason."""
     st = store.read_json(run / "status.json")
-    if not isinstance(st, dict) or st.get("state") not in WRITTEN:
+    if st is None:
         return {"state": "unknown", "step": 0, "reason": "no readable status.json"}
+    problem = problem_with(st)
+    if problem is not None:
+        return {"state": "unknown", "step": 0, "reason": f"status.json: {problem}"}
     if st["state"] == "running" and lock.holder(run) is None:
         return {**st, "state": "interrupted", "reason": "no live owner; run the same command to resume"}
     return st
+
+
+def problem_with(st: dict) -> str | None:
+    if st.get("state") not in WRITTEN:
+        return f"state must be one of {', '.join(WRITTEN)}, got {st.get('state')!r}"
+    if not isinstance(st.get("step"), int) or isinstance(st["step"], bool) or st["step"] < 0:
+        return f"step must be a non-negative integer, got {st.get('step')!r}"
+    last = st.get("last_eval_return")
+    if last is not None and (not isinstance(last, (int, float)) or isinstance(last, bool)):
+        return f"last_eval_return must be a number, got {last!r}"
+    if not isinstance(st.get("reason", ""), str):
+        return f"reason must be text, got {st['reason']!r}"
+    return None

@@ -1,5 +1,6 @@
 """Plan a suite into run groups and run them in a local process pool with a live display."""
 
+import errno
 import multiprocessing as mp
 import os
 import queue
@@ -42,6 +43,7 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
     Done runs are skipped, and so are failed ones unless `retry_failed` (which trains only
     those); runs another live process holds the lock of are left to it.
     """
+    store.check_tree(Path(root) / suite.name)
     groups, skipped = [], []
     for agent in agents:
         for task in tasks:
@@ -50,7 +52,12 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
             for seed in seeds:
                 run = store.run_dir(root, suite.name, agent, task, seed)
                 name = f"{agent}/{task}/seed={seed}"
-                old = store.read_json(run / "config.json")
+                try:
+                    old = store.read_config(run)
+                except UserError as e:
+                    if not force:
+                        raise UserError(f"{e}; use --force to replace the run") from None
+                    old = None
                 state = runstate.read(run)["state"]
                 if old is not None and old.get("config_hash") != config_hash(cfg) and not force:
                     raise UserError(
@@ -72,6 +79,20 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
     return Plan(groups, skipped)
 
 
+def sweep_checkpoints(root: Path, suite: str, agents: list[str], tasks: list[str]) -> list[Path]:
+    """Remove checkpoints left behind by groups whose runs are all done and free: a kill during a
+    finished group's clean-up can leave one (or a torn `.prev`), and no later run would train it."""
+    removed = []
+    for agent in agents:
+        for task in tasks:
+            for path, seeds in store.group_checkpoints(root, suite, agent, task):
+                runs = [store.run_dir(root, suite, agent, task, s) for s in seeds]
+                if all(runstate.read(r)["state"] == "done" and lock.holder(r) is None for r in runs):
+                    shutil.rmtree(path, ignore_errors=True)
+                    removed.append(path)
+    return removed
+
+
 def prepare(groups: list[GroupSpec], force: bool) -> list[Path]:
     """Lock every planned run, clear forced ones and mark them pending; returns the locked runs."""
     locked = []
@@ -87,17 +108,21 @@ def prepare(groups: list[GroupSpec], force: bool) -> list[Path]:
                     for child in run.iterdir():
                         if child.is_dir():
                             shutil.rmtree(child)
-                        elif child.name != lock.NAME:
+                        elif child.name not in (lock.NAME, lock.GUARD):
                             child.unlink()
                     checkpoint.remove(g.checkpoint_path)
-                status = store.read_json(run / "status.json") or {}
-                runstate.write(run, "pending", status.get("step", 0))
+                runstate.write(run, "pending", runstate.read(run)["step"])
             except OSError as e:
                 for r in locked:
                     lock.release(r)
                 raise UserError(f"cannot write results under {run}: {e.strerror}") from None
     return locked
 
+
+# A full disk (or a file-size limit) stops a group without failing its runs; the driver then stops
+# every group, since the others will not find space either, and the same command resumes.
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+DISK_FULL_MARK = "disk full: "
 
 # A local pool worker's channel to the driver and its stop request, set by the pool's initializer.
 QUEUE: "mp.Queue | None" = None
@@ -134,27 +159,48 @@ def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
         # group left the driver: it must not start (its runs stay as they are, pending).
         return None
     log = store.log_path(spec.root, spec.suite, spec.agent, spec.task)
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "a", buffering=1) as f:
-        last_line = 0.0
+    try:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        f = open(log, "a", buffering=1)
+    except OSError as e:
+        return f"{spec.name}: cannot write its log {log}: {e.strerror}"
+    last_line = 0.0
 
-        def report(p: LoopProgress) -> None:
-            nonlocal last_line
-            send(p)
-            now = time.time()
-            if p.event or now - last_line > 30:
-                stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-                f.write(f"{stamp} {p.group} seeds={spec.seeds} step={p.step}/{p.total} "
-                        f"sps={p.steps_per_s:.0f} last_eval={p.last_eval} {p.event or ''}\n")
-                last_line = now
-
+    def write_log(text: str) -> None:
         try:
-            train_group(spec, report, should_stop)
-            return None
-        except Exception as e:
-            f.write(traceback.format_exc())
+            f.write(text)
+        except OSError:
+            pass  # a full disk: the log is the first file to lose, the results must not be
+
+    def report(p: LoopProgress) -> None:
+        nonlocal last_line
+        send(p)
+        now = time.time()
+        if p.event or now - last_line > 30:
+            stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+            write_log(f"{stamp} {p.group} seeds={spec.seeds} step={p.step}/{p.total} "
+                      f"sps={p.steps_per_s:.0f} last_eval={p.last_eval} {p.event or ''}\n")
+            last_line = now
+
+    try:
+        train_group(spec, report, should_stop)
+        return None
+    except OSError as e:
+        if e.errno not in DISK_FULL:
+            write_log(traceback.format_exc())
             mark_failed(spec, f"{type(e).__name__}: {e}")
             return f"{spec.name}: {type(e).__name__}: {e} (see {log})"
+        # Nothing is wrong with the run: its last checkpoint and every file before stay intact.
+        return f"{DISK_FULL_MARK}{spec.name}: stopped: {e.strerror} writing {e.filename or Path(spec.root) / spec.suite}"
+    except Exception as e:
+        write_log(traceback.format_exc())
+        mark_failed(spec, f"{type(e).__name__}: {e}")
+        return f"{spec.name}: {type(e).__name__}: {e} (see {log})"
+    finally:
+        try:
+            f.close()
+        except OSError:
+            pass
 
 
 def pool_task(spec: GroupSpec) -> str | None:
@@ -164,9 +210,12 @@ def pool_task(spec: GroupSpec) -> str | None:
 
 def mark_failed(spec: GroupSpec, reason: str) -> None:
     for seed in spec.seeds:
-        status = store.read_json(spec.run_dir(seed) / "status.json") or {}
-        if status.get("state") != "failed":
-            runstate.write(spec.run_dir(seed), "failed", status.get("step", 0), reason=reason)
+        status = runstate.read(spec.run_dir(seed))
+        if status["state"] != "failed":
+            try:
+                runstate.write(spec.run_dir(seed), "failed", status["step"], reason=reason)
+            except OSError:
+                pass  # unwritable (a full disk): it reads as interrupted, and resumes
 
 
 class Display:
@@ -220,6 +269,14 @@ class Display:
             self.last_beat = time.time()
 
 
+def stop_all(pool: ProcessPoolExecutor, pending: set) -> None:
+    """Cancel the groups not started; ask the running ones to checkpoint and stop."""
+    for fut in pending:
+        fut.cancel()
+    for proc in list(pool._processes.values()):
+        proc.terminate()  # SIGTERM: the worker's handler asks its group to stop
+
+
 def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: list[Path]) -> tuple[list[str], bool]:
     """Run every group in a spawn-started pool; returns the errors and whether it was interrupted.
 
@@ -247,10 +304,7 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
                     interrupted = True
                     display.log("stopping: each group checkpoints at the end of its episode "
                                 "(Ctrl-C again to abandon; the last checkpoint is kept)")
-                    for fut in pending:
-                        fut.cancel()
-                    for proc in list(pool._processes.values()):
-                        proc.terminate()  # SIGTERM: the worker's handler asks its group to stop
+                    stop_all(pool, pending)
                     continue
                 while True:
                     try:
@@ -265,7 +319,14 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
                     except Exception as e:  # the worker process itself died (killed, out of memory)
                         error = f"{futures[fut].name}: worker process died ({type(e).__name__})"
                         mark_failed(futures[fut], "worker process died; --retry-failed resumes from the last checkpoint")
-                    if error:
+                    if error and error.startswith(DISK_FULL_MARK):
+                        display.errors.append(error)
+                        display.log(error)
+                        if not interrupted:
+                            interrupted = True
+                            display.log("stopping every group: the disk is full (their last checkpoints are kept)")
+                            stop_all(pool, pending)
+                    elif error:
                         display.fail(error)
                 display.tick()
     finally:

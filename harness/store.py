@@ -8,13 +8,14 @@ Every file is written to a temporary file in the same folder and moved into plac
 os.replace, so a reader (or a crash) sees the old file or the new one, never half of one.
 """
 
-import glob
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import tempfile
+import warnings
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -56,6 +57,20 @@ def run_dir(root: Path, suite: str, agent: str, task: str, seed: int) -> Path:
     return Path(root) / suite / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
 
 
+def checkpoint_dir(root: Path, suite: str, agent: str, task: str, seeds: list[int]) -> Path:
+    return Path(root) / suite / "checkpoints" / f"{agent}_{task}_seeds={','.join(map(str, seeds))}"
+
+
+def group_checkpoints(root: Path, suite: str, agent: str, task: str) -> list[tuple[Path, list[int]]]:
+    """Every checkpoint folder of (agent, task), with `.new` and `.prev` ones, and the seeds it holds."""
+    found = []
+    for path in sorted((Path(root) / suite / "checkpoints").glob(f"{agent}_{task}_seeds=*")):
+        listed = path.name.removeprefix(f"{agent}_{task}_seeds=").removesuffix(".new").removesuffix(".prev")
+        if re.fullmatch(r"\d+(,\d+)*", listed) and path.is_dir() and not path.is_symlink():
+            found.append((path, [int(x) for x in listed.split(",")]))
+    return found
+
+
 def log_path(root: Path, suite: str, agent: str, task: str) -> Path:
     return Path(root) / suite / "logs" / f"{agent}_{task}.log"
 
@@ -84,10 +99,36 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def read_json(path: Path) -> dict | None:
+    """A JSON object from a file, or None where the file is missing, unreadable or not an object."""
     try:
-        return json.loads(Path(path).read_text())
-    except (FileNotFoundError, NotADirectoryError, json.JSONDecodeError):
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return None
+    return data if isinstance(data, dict) else None
+
+
+CONFIG_TYPES = {"suite": str, "agent": str, "task": str, "seed": int, "config": dict, "config_hash": str,
+                "starts": list, "group_seeds": list, "protocol": dict}
+
+
+def read_config(run: Path) -> dict | None:
+    """A run's config.json, or None where there is none; a UserError naming the file where it is
+    not what the harness writes (wrong types, no `config`)."""
+    path = Path(run) / "config.json"
+    if not path.exists():
+        return None
+    meta = read_json(path)
+    if meta is None:
+        raise UserError(f"{path}: not a readable JSON object")
+    if "config" not in meta:
+        raise UserError(f"{path}: no 'config'")
+    for key, kind in CONFIG_TYPES.items():
+        value = meta.get(key)
+        if value is not None and (not isinstance(value, kind) or (kind is int and isinstance(value, bool))):
+            raise UserError(f"{path}: {key} must be {kind.__name__}, got {value!r}"[:300])
+    if not all(isinstance(s, dict) for s in meta.get("starts", [])):
+        raise UserError(f"{path}: starts must be a list of objects")
+    return meta
 
 
 def write_rows(path: Path, rows: list[dict], schema: pa.Schema) -> None:
@@ -129,9 +170,48 @@ def git_commit() -> str | None:
     return commit + ("+dirty" if dirty else "")
 
 
+def check_tree(root: Path) -> None:
+    """Refuse a results folder that holds a symlink leading outside it.
+
+    Results folders are shared, downloaded and committed: a link in one (a run folder, a
+    config.json, a log) would make a command read, write or delete files elsewhere on this
+    machine. Every command checks the folders it touches with this before it reads or writes
+    anything in them. Links that stay inside the folder are followed as usual.
+    """
+    root = Path(root)
+    if not root.exists():
+        return
+    top = root.resolve()
+    for folder, dirs, files in os.walk(root):  # does not descend into linked folders
+        for name in dirs + files:
+            path = Path(folder) / name
+            if path.is_symlink():
+                target = path.resolve()
+                if not target.is_relative_to(top):
+                    raise UserError(f"{path} is a symlink to {target}, outside {root}; the harness follows no link "
+                                    "out of a results folder: remove it, or copy what it points to")
+
+
+RUN_PARTS = re.compile(r"agent=([A-Za-z0-9][A-Za-z0-9_.-]*)/task=([a-z0-9_]+-[a-z0-9_]+)/seed=(0|[1-9][0-9]*)")
+
+
+def run_id(run: Path) -> tuple[str, str, int] | None:
+    """(agent, task, seed) from a run folder's last three names, or None if they are not a run's."""
+    match = RUN_PARTS.fullmatch("/".join(Path(run).parts[-3:]))
+    return (match[1], match[2], int(match[3])) if match else None
+
+
 def run_dirs(root: Path) -> list[Path]:
-    """Every run folder under a suite's results folder; a UserError where there are none."""
-    runs = sorted((Path(root) / "runs").glob("agent=*/task=*/seed=*"))
+    """Every run folder under a suite's results folder, after `check_tree`; a UserError where there
+    are none. Folders whose names are not a run's are left out with a warning."""
+    check_tree(root)
+    runs = []
+    for path in sorted((Path(root) / "runs").glob("agent=*/task=*/seed=*")):
+        if run_id(path) is None or not path.is_dir():
+            warnings.warn(f"{path} is not a run folder (agent=<name>/task=<domain-task>/seed=<n>); left out",
+                          stacklevel=2)
+        else:
+            runs.append(path)
     if not runs:
         raise UserError(f"no runs under {root} (expected {root}/runs/agent=*/task=*/seed=*)")
     return runs
@@ -142,23 +222,55 @@ RESULT_FILES = ("config.json", "status.json", "evals.parquet", "train.parquet")
 
 def export_done(root: Path, dest: Path) -> tuple[list[Path], list[Path]]:
     """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
-    policies and recordings behind: what a results commit needs. Returns (copied, not done) runs."""
+    policies and recordings behind: what a results commit needs. Returns (copied, not done) runs;
+    a done run missing one of the files is left out with a warning naming it."""
+    if Path(dest).exists() and not Path(dest).is_dir():
+        raise UserError(f"{dest} is a file; export writes a folder of runs, give a folder")
+    check_tree(dest)
     copied, left = [], []
     for run in run_dirs(root):
         if (read_json(run / "status.json") or {}).get("state") != "done":
             left.append(run)
             continue
+        missing = [name for name in RESULT_FILES if not (run / name).is_file()]
+        if missing:
+            warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
+            left.append(run)
+            continue
         target = Path(dest) / run.relative_to(root)
         target.mkdir(parents=True, exist_ok=True)
         for name in RESULT_FILES:
-            shutil.copy2(run / name, target / name)
+            shutil.copyfile(run / name, target / name)
         copied.append(target)
     return copied, left
 
 
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
-    """Every run's `evals` (or `train`) rows under a suite folder, as one DataFrame."""
-    files = sorted(glob.glob(str(Path(root) / "runs" / "agent=*" / "task=*" / "seed=*" / f"{kind}.parquet")))
-    if not files:
-        return pd.DataFrame(columns=(EVAL_SCHEMA if kind == "evals" else TRAIN_SCHEMA).names)
-    return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    """Every run's `evals` (or `train`) rows under a suite folder, as one DataFrame.
+
+    A file that cannot be read, or lacks the schema's columns, is left out with a one-line
+    warning naming it: one broken run must not cost a report over a hundred.
+    """
+    schema = EVAL_SCHEMA if kind == "evals" else TRAIN_SCHEMA
+    frames = []
+    for run in run_dirs(root):
+        path = run / f"{kind}.parquet"
+        if not path.exists():
+            continue
+        try:
+            frame = pq.read_table(path).to_pandas()
+        except (OSError, pa.ArrowException) as e:
+            warnings.warn(f"{path}: unreadable parquet ({str(e).splitlines()[0]}); left out", stacklevel=2)
+            continue
+        missing = [f.name for f in schema if f.name not in frame.columns]
+        if missing:
+            warnings.warn(f"{path}: no column {', '.join(missing)}; left out", stacklevel=2)
+            continue
+        agent, task, seed = run_id(run)
+        if len(frame) and not ((frame["agent"] == agent) & (frame["task"] == task) & (frame["seed"] == seed)).all():
+            warnings.warn(f"{path}: rows of another run than {agent}/{task}/seed={seed}; left out", stacklevel=2)
+            continue
+        frames.append(frame[schema.names])
+    if not frames:
+        return pd.DataFrame(columns=schema.names)
+    return pd.concat(frames, ignore_index=True)

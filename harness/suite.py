@@ -11,6 +11,7 @@
 Later layers win; `--steps` and `--set` on the command line win over all of them.
 """
 
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,8 @@ from harness.env import TASKS
 from harness.errors import UserError, unknown
 
 SUITES_DIR = Path(__file__).resolve().parent.parent / "suites"
+MAX_SEEDS = 1000  # seeds of one run; each is a lane in memory
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agent"}
 
 
@@ -60,6 +63,9 @@ def _names(kind: str, names: object, valid: list[str], where: str) -> list[str]:
     for n in names:
         if n not in valid:
             raise unknown(kind, n, valid)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UserError(f"{where}: {kind}s names {', '.join(twice)} more than once")
     return names
 
 
@@ -78,6 +84,9 @@ def load(name_or_path: str) -> Suite:
         path = SUITES_DIR / f"{name_or_path}.toml"
     if not path.is_file():
         raise UserError(f"suite file not found: {path}")
+    if not NAME.fullmatch(path.stem):
+        raise UserError(f"{path.name}: a suite's file name is its results folder's name, so it must be letters, "
+                        "digits, '-', '_' or '.' and start with a letter or digit")
     try:
         raw = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
@@ -86,16 +95,19 @@ def load(name_or_path: str) -> Suite:
         if key not in TOP_KEYS:
             raise unknown(f"top-level key in {path.name}:", key, sorted(TOP_KEYS))
     seeds = raw.get("seeds", 1)
-    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds <= 0:
-        raise UserError(f"{path.name}: seeds must be a positive integer, got {seeds!r}")
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or not 1 <= seeds <= MAX_SEEDS:
+        raise UserError(f"{path.name}: seeds must be an integer in 1..{MAX_SEEDS}, got {seeds!r}")
     task_settings = _table(raw.get("task", {}), f"{path.name} [task]")
     agent_settings = _table(raw.get("agent", {}), f"{path.name} [agent]")
-    for task in task_settings:
+    for task, table in task_settings.items():
         _names("task", [task], TASKS, f"{path.name} [task]")
+        _table(table, f"{path.name} [task.{task}]")
     for agent, table in agent_settings.items():
         _names("agent", [agent], list(AGENTS), f"{path.name} [agent]")
-        for task in _table(table.get("task", {}), f"{path.name} [agent.{agent}.task]"):
+        for task, inner in _table(_table(table, f"{path.name} [agent.{agent}]").get("task", {}),
+                                  f"{path.name} [agent.{agent}.task]").items():
             _names("task", [task], TASKS, f"{path.name} [agent.{agent}.task]")
+            _table(inner, f"{path.name} [agent.{agent}.task.{task}]")
     suite = Suite(
         name=path.stem,
         path=path,

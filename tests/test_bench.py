@@ -21,14 +21,15 @@ from harness.replay import Replay
 @pytest.mark.parametrize("seeds", [1, 5])
 @pytest.mark.parametrize("agent", ["sac", "td3", "ddpg"])
 def test_update(benchmark, agent, seeds, precision):
-    cls, defaults = AGENTS[agent]
+    cls, defaults = AGENTS[agent].cls, AGENTS[agent].defaults
     cfg = {**defaults, "precision": precision}
     lanes = list(range(seeds))
     a = cls(*agent_streams(lanes), 24, 6, cfg, torch.device("cpu"))  # walker-run's sizes
-    replay = Replay(generators(lanes, "replay"), 2000, 24, 6, torch.device("cpu"))
-    for _ in range(2000):
+    replay = Replay(generators(lanes, "replay"), 2000, 24, 6, torch.device("cpu"), 1000)
+    for t in range(2000):
         replay.add(obs=torch.randn(seeds, 24), action=torch.rand(seeds, 6) * 2 - 1, reward=torch.rand(seeds),
-                   next_obs=torch.randn(seeds, 24), not_done=torch.ones(seeds))
+                   next_obs=torch.randn(seeds, 24), not_done=torch.ones(seeds),
+                   last=torch.full((seeds,), t % 1000 == 999))
     cast = autocast(cfg, torch.device("cpu"))
     benchmark.group = f"update {agent}"
 

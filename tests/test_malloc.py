@@ -13,7 +13,7 @@ from harness.malloc import keep_freed_memory
 if sys.argv[1] == "keep":
     assert keep_freed_memory()
 torch.set_num_threads(1)
-cls, defaults = AGENTS["sac"]
+cls, defaults = AGENTS["sac"].cls, AGENTS["sac"].defaults
 agent = cls(*agent_streams(list(range(5))), 24, 6, dict(defaults), torch.device("cpu"))
 batch = {"obs": torch.randn(5, 256, 24), "action": torch.rand(5, 256, 6) * 2 - 1, "reward": torch.rand(5, 256),
          "next_obs": torch.randn(5, 256, 24), "not_done": torch.ones(5, 256)}

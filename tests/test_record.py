@@ -73,7 +73,7 @@ def blueprint_views(views: dict) -> set[tuple[str, str]]:
 
 def small_agent(name: str, env: Env):
     cfg = {**config.defaults(name), "hidden": 32}
-    return AGENTS[name][0](*agent_streams([0]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
+    return AGENTS[name].cls(*agent_streams([0]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
 
 
 @pytest.fixture(scope="module")
@@ -198,8 +198,8 @@ def test_a_lane_of_a_group_agent_plays_as_its_saved_policy(name):
     """The training loop may record lane k of its S-seed agent: same as lane k cut out and loaded alone."""
     env = Env("cartpole-swingup", 0, episode_steps=10)
     cfg = {**config.defaults(name), "hidden": 32}
-    group = AGENTS[name][0](*agent_streams([4, 5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
-    alone = AGENTS[name][0](*agent_streams([5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
+    group = AGENTS[name].cls(*agent_streams([4, 5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
+    alone = AGENTS[name].cls(*agent_streams([5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
     alone.actor.load_state_dict(policy.lane_slice(group.actor.state_dict(), 1, 2))
     alone.critic.load_state_dict(policy.lane_slice(group.critic.state_dict(), 1, 2))
     a = record.play(group, Env("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False, lane=1, lanes=2)

@@ -157,19 +157,26 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
     assert not (run / lock.NAME).exists()
 
 
+def whole(array: checkpoint.NpyFile) -> np.ndarray:
+    out = np.empty(array.shape, array.dtype)
+    for lane in range(array.shape[0]):
+        array.read_lane(lane, out[lane])
+    return out
+
+
 def test_corrupt_or_torn_checkpoint_falls_back_to_the_previous_one(tmp_path):
     path = tmp_path / "group"
     checkpoint.save(path, {"step": 1}, {"replay_obs": torch.ones(2, 3)})
     checkpoint.save(path, {"step": 2}, {"replay_obs": torch.zeros(2, 3)})
     state, arrays = checkpoint.load(path)
-    assert state["step"] == 2 and np.array_equal(arrays["replay_obs"], np.zeros((2, 3)))
+    assert state["step"] == 2 and np.array_equal(whole(arrays["replay_obs"]), np.zeros((2, 3)))
     npy = path / "replay_obs.npy"
     blob = bytearray(npy.read_bytes())
     blob[-1] ^= 0xFF  # one flipped bit in the replay
     npy.write_bytes(bytes(blob))
     with pytest.warns(UserWarning, match="corrupt"):
         state, arrays = checkpoint.load(path)
-    assert state["step"] == 1 and np.array_equal(arrays["replay_obs"], np.ones((2, 3)))
+    assert state["step"] == 1 and np.array_equal(whole(arrays["replay_obs"]), np.ones((2, 3)))
     (path / "state.pt").write_bytes((path / "state.pt").read_bytes()[:50])  # torn mid-write
     with pytest.warns(UserWarning, match="corrupt"):
         assert checkpoint.load(path)[0]["step"] == 1
@@ -282,3 +289,27 @@ def test_a_diverging_seed_fails_alone_and_retry_failed_picks_it(tmp_path, monkey
     normal = plan(s, [0, 1], ["sac"], ["cartpole-swingup"], settings, tmp_path, force=False, retry_failed=False,
                   device="cpu")
     assert normal.groups == [] and any("failed (use --retry-failed)" in line for line in normal.skipped)
+
+
+def test_a_replay_array_of_python_objects_is_refused(tmp_path):
+    import hashlib
+
+    path = tmp_path / "group"
+    checkpoint.save(path, {"step": 1}, {"replay_obs": torch.ones(2, 3)})
+    np.save(path / "replay_obs.npy", np.array([[Exploit()]], dtype=object), allow_pickle=True)
+    digests = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in path.iterdir() if f.name != "manifest.json"}
+    (path / "manifest.json").write_text(json.dumps(digests))
+    with pytest.warns(UserWarning, match="refusing"):
+        assert checkpoint.load(path) is None
+    assert not os.path.exists(EXPLOIT_MARKER)
+
+
+def test_an_older_checkpoint_format_is_a_clear_error(tmp_path):
+    from harness.errors import UserError
+    from harness.loop import RunGroup
+
+    cfg = suite.load("smoke").config("sac", "cartpole-swingup", {"steps": 400, "hidden": 16})
+    group = RunGroup(GroupSpec("smoke", "sac", "cartpole-swingup", [0], cfg, tmp_path), lambda p: None)
+    checkpoint.save(group.spec.checkpoint_path, {"config_hash": group.hash, "step": 100}, {})
+    with pytest.raises(UserError, match="older harness .checkpoint format 1"):
+        group.load_checkpoint()

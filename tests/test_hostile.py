@@ -1,0 +1,325 @@
+"""Hostile and broken inputs: a results folder cannot reach outside itself, values that cannot be
+right are refused before anything trains, and broken files are named in one line, never a
+traceback. Grouped by class, as the red-team pass that found them."""
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import resource
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+import torch
+
+from conftest import harness_cmd
+from harness import checkpoint, cli, lock, runstate, scheduler, store, suite
+from harness.loop import GroupSpec, train_group
+
+TASK = "cartpole-swingup"
+TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
+        "batch_size": 16, "hidden": 16, "record": False}
+
+
+def main(monkeypatch, *args: str) -> int:
+    monkeypatch.setattr(sys, "argv", ["harness", *args])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main()
+    return exit_.value.code
+
+
+def one_line_error(capsys, *expected: str) -> str:
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error:") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    for text in expected:
+        assert text in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One done sac run (seed 0) of the smoke suite with tiny settings: a results folder to break."""
+    root = tmp_path_factory.mktemp("results")
+    cfg = suite.load("smoke").config("sac", TASK, TINY)
+    train_group(GroupSpec("smoke", "sac", TASK, [0], cfg, root), lambda p: None)
+    return root
+
+
+def copy_of(trained, tmp_path):
+    import shutil
+
+    shutil.copytree(trained, tmp_path / "results")
+    return tmp_path / "results"
+
+
+def outside(tmp_path):
+    """A folder outside every results folder, with a file that must survive."""
+    target = tmp_path / "outside"
+    target.mkdir()
+    (target / "precious.txt").write_text("keep me")
+    return target
+
+
+RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", TASK, "--seeds", "1",
+       *[x for k, v in TINY.items() if k != "steps" for x in ("--set", f"{k}={str(v).lower()}")], "--steps", "400"]
+
+
+# -- 1. a results folder cannot reach outside itself --------------------------------------------
+
+@pytest.mark.parametrize("force", [False, True])
+def test_a_run_folder_linked_outside_is_refused_and_nothing_outside_changes(trained, tmp_path, monkeypatch,
+                                                                          capsys, force):
+    root, target = copy_of(trained, tmp_path), outside(tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    import shutil
+    shutil.rmtree(run)
+    run.symlink_to(target, target_is_directory=True)
+    assert main(monkeypatch, *RUN, "--out", str(root), *(["--force"] if force else [])) == 2
+    one_line_error(capsys, "is a symlink to", "outside")
+    assert sorted(p.name for p in target.iterdir()) == ["precious.txt"]
+
+
+@pytest.mark.parametrize("name", ["config.json", "evals.parquet", "train.parquet", "status.json"])
+def test_export_never_copies_a_linked_file(trained, tmp_path, monkeypatch, capsys, name):
+    root, target = copy_of(trained, tmp_path), outside(tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / name).unlink()
+    (run / name).symlink_to(target / "precious.txt")
+    dest = tmp_path / "export"
+    assert main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 2
+    one_line_error(capsys, name, "outside")
+    assert not dest.exists()
+
+
+@pytest.mark.parametrize("link", ["logs", "rollouts", "policy", "checkpoints"])
+def test_linked_logs_rollouts_policies_or_checkpoints_are_refused(trained, tmp_path, monkeypatch, capsys, link):
+    root, target = copy_of(trained, tmp_path), outside(tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    where = {"logs": root / "smoke" / "logs", "checkpoints": root / "smoke" / "checkpoints"}.get(link, run / link)
+    import shutil
+    shutil.rmtree(where, ignore_errors=True)
+    where.symlink_to(target, target_is_directory=True)
+    for args in (RUN + ["--out", str(root), "--force"], ["status", str(root / "smoke")],
+                 ["report", str(root / "smoke"), "--out", str(tmp_path / "r")]):
+        assert main(monkeypatch, *args) == 2
+        one_line_error(capsys, "outside")
+    assert sorted(p.name for p in target.iterdir()) == ["precious.txt"]
+
+
+def test_a_link_that_stays_inside_the_folder_is_fine(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / "notes").symlink_to(run / "config.json")
+    assert main(monkeypatch, "status", str(root / "smoke")) == 0
+
+
+def test_a_suite_file_cannot_name_a_folder_above_out(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "...toml"  # its stem is '..'
+    path.write_text('agents = ["sac"]\ntasks = ["cartpole-swingup"]\n')
+    assert main(monkeypatch, "run", "--suite", str(path), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    one_line_error(capsys, "file name is its results folder's name")
+    assert not (tmp_path / "out").exists()
+
+
+# -- 2. values that cannot be right are refused before anything trains --------------------------
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "gamma=2"], "gamma must be in [0, 1), got 2.0"),
+    (["--set", "log_std_min=3.0"], "log_std_min (3) must be below log_std_max (2)"),
+    (["--set", "alpha=nan"], "alpha must be in (0, 10000], got nan"),
+    (["--set", "lr=inf"], "lr must be in (0, 1], got inf"),
+    (["--set", "tau=-1"], "tau must be in (0, 1], got -1.0"),
+    (["--steps", "100000000000"], "steps must be in [1, 100,000,000]"),
+    (["--seeds", "100000000"], "--seeds must be in 1..1000"),
+    (["--seed-list", "4294967296"], "distinct integers in 0..4294967295"),
+    (["--agents", ""], "--agents names no agent"),
+    (["--tasks", ","], "--tasks names no task"),
+    (["--agents", "sac,sac"], "--agents names sac more than once"),
+    (["--tasks", "cartpole-swingup,cartpole-swingup"], "--tasks names cartpole-swingup more than once"),
+])
+def test_impossible_values_exit_2_and_write_nothing(tmp_path, monkeypatch, capsys, args, message):
+    assert main(monkeypatch, "run", "--suite", "smoke", "--out", str(tmp_path / "out"), *args) == 2
+    one_line_error(capsys, message)
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(monkeypatch, "run", "--suite", "smoke", "--out", "") == 2
+    one_line_error(capsys, "--out is empty")
+    assert not any(tmp_path.iterdir())
+
+
+# -- 3. broken files are named in one line, and the command goes on where it can ----------------
+
+def test_a_truncated_parquet_is_left_out_of_the_report_with_a_warning(trained, tmp_path):
+    root = copy_of(trained, tmp_path)
+    second = store.run_dir(root, "smoke", "sac", TASK, 1)
+    import shutil
+    shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
+    evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
+    store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.warns(UserWarning, match="evals.parquet: unreadable parquet"):
+        rows = store.load(root / "smoke", "evals")
+    assert set(rows["seed"]) == {1}
+
+
+@pytest.mark.parametrize("content, reason", [
+    ('{"state": 3, "step": 0}', "state must be one of"),
+    ('{"state": "done", "step": "many"}', "step must be a non-negative integer"),
+    ('{"state": "done", "step": 1, "last_eval_return": "high"}', "last_eval_return must be a number"),
+    ('[1, 2]', "no readable status.json"),
+    ('{"state": "do', "no readable status.json"),
+])
+def test_a_malformed_status_reads_as_unknown_with_what_is_wrong(trained, tmp_path, monkeypatch, capsys, content,
+                                                                 reason):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / "status.json").write_text(content)
+    assert runstate.read(run) == {"state": "unknown", "step": 0, "reason": runstate.read(run)["reason"]}
+    assert reason in runstate.read(run)["reason"]
+    assert main(monkeypatch, "status", str(root / "smoke")) == 0
+    assert "unknown" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content", ['{"pid": "x", "host": 1}', "[]", '{"host": "h"}', "garbage"])
+def test_a_malformed_lock_is_taken_over(tmp_path, content):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / lock.NAME).write_text(content)
+    assert lock.holder(run) is None
+    assert lock.acquire(run) is None
+    assert json.loads((run / lock.NAME).read_text())["pid"] == os.getpid()
+
+
+@pytest.mark.parametrize("content, message", [
+    ('{"agent": "sac"}', "no 'config'"),
+    ('{"config": [1]}', "config must be dict"),
+    ('{"config": {}, "seed": "zero"}', "seed must be int"),
+    ('{"config": {}, "starts": [1]}', "starts must be a list of objects"),
+    ("[]", "not a readable JSON object"),
+])
+def test_a_malformed_config_is_one_line_for_run_and_record(trained, tmp_path, monkeypatch, capsys, content, message):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / "config.json").write_text(content)
+    assert main(monkeypatch, *RUN, "--out", str(root)) == 2
+    one_line_error(capsys, "config.json", message, "--force")
+    assert main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    one_line_error(capsys, "config.json", message)
+    assert main(monkeypatch, "status", str(root / "smoke")) == 0
+    with pytest.warns(UserWarning, match="shown without its configuration"):
+        from harness import report
+        assert list(report.read_runs(root / "smoke")["state"]) == ["done"]
+
+
+def test_a_policy_that_does_not_fit_its_config_is_one_line(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    meta = json.loads((run / "config.json").read_text())
+    meta["config"]["hidden"] = 64
+    (run / "config.json").write_text(json.dumps(meta))
+    assert main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    one_line_error(capsys, "does not fit", "config.json")
+
+
+def test_export_leaves_out_a_done_run_without_its_files_and_refuses_a_file(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    (store.run_dir(root, "smoke", "sac", TASK, 0) / "train.parquet").unlink()
+    dest = tmp_path / "export"
+    assert main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
+    captured = capsys.readouterr()
+    assert "harness: warning:" in captured.err and "has no train.parquet; left out" in captured.err
+    assert "copied 0 done runs" in captured.out
+    (tmp_path / "afile").write_text("x")
+    assert main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "afile")) == 2
+    one_line_error(capsys, "is a file")
+
+
+def test_a_checkpoint_with_a_valid_checksum_but_other_content_is_skipped(tmp_path):
+    cfg = suite.load("smoke").config("sac", TASK, TINY)
+    spec = GroupSpec("smoke", "sac", TASK, [0, 1], cfg, tmp_path)
+    checkpoint.save(spec.checkpoint_path, {"config_hash": spec_hash(cfg), "format": 2, "step": 200}, {})
+    events = []
+    assert train_group(spec, lambda p: events.append(p.event))
+    assert any(e and "does not hold this group's state" in e for e in events)
+    for seed in (0, 1):
+        assert runstate.read(spec.run_dir(seed))["state"] == "done"
+
+
+def spec_hash(cfg: dict) -> str:
+    from harness.config import config_hash
+    return config_hash(cfg)
+
+
+# -- 4. a full disk stops the groups cleanly, and the same command resumes ------------------------
+
+def limit_file_size() -> None:
+    """Writes past 64 KiB fail with EFBIG, as a full disk fails them with ENOSPC (the same class)."""
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+
+def test_a_full_disk_stops_cleanly_in_one_line_and_the_run_resumes(tmp_path):
+    args = harness_cmd(*RUN[:-2], "--steps", "400", "--set", "hidden=256", "--out", str(tmp_path))
+    full = subprocess.run(args, capture_output=True, text=True, timeout=300, preexec_fn=limit_file_size)
+    assert full.returncode == 1, full.stdout + full.stderr
+    assert "Traceback" not in full.stderr and "Traceback" not in full.stdout
+    errors = [ln for ln in full.stderr.splitlines() if ln.startswith("harness: error:")]
+    assert len(errors) == 1 and "File too large writing" in errors[0] and "run the same command to resume" in errors[0]
+    run = store.run_dir(tmp_path, "smoke", "sac", TASK, 0)
+    assert runstate.read(run)["state"] in ("interrupted", "pending")  # not failed: nothing is wrong with it
+    again = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert runstate.read(run)["state"] == "done"
+
+
+# -- 5. two processes never both take a stale lock ------------------------------------------------
+
+def contend(run: str, rounds: int, barrier, wins) -> None:
+    won = []
+    for r in range(rounds):
+        barrier.wait()
+        if lock.acquire(run) is None:
+            won.append(r)
+        barrier.wait()
+    wins.put(won)
+
+
+def test_exactly_one_of_many_processes_takes_over_a_stale_lock(tmp_path):
+    run, rounds, procs = tmp_path / "run", 300, 4
+    run.mkdir()
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    ctx = mp.get_context("fork")
+    barrier, wins = ctx.Barrier(procs + 1), ctx.Queue()
+    workers = [ctx.Process(target=contend, args=(str(run), rounds, barrier, wins)) for _ in range(procs)]
+    for w in workers:
+        w.start()
+    for _ in range(rounds):
+        (run / lock.NAME).write_text(json.dumps({"host": os.uname().nodename, "pid": dead.pid, "started": 0}))
+        barrier.wait()  # all try at once
+        barrier.wait()  # all have tried
+    won = [r for _ in workers for r in wins.get(timeout=60)]
+    for w in workers:
+        w.join()
+    assert sorted(won) == list(range(rounds))  # every round exactly one winner
+
+
+# -- 6. a kill during a finished group's clean-up leaves nothing behind for long -----------------
+
+def test_a_leftover_checkpoint_of_a_done_group_is_removed_by_the_next_run(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    torn = store.checkpoint_dir(root, "smoke", "sac", TASK, [0]).with_name("sac_cartpole-swingup_seeds=0.prev")
+    torn.mkdir(parents=True)
+    (torn / "state.pt").write_bytes(b"torn")
+    assert main(monkeypatch, *RUN, "--out", str(root)) == 0
+    assert "left behind by a group whose runs are done" in capsys.readouterr().out
+    assert not torn.exists()
