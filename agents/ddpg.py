@@ -32,6 +32,8 @@ class DDPG:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg["lr"], fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg["lr"], fused=True)
 
+    soft_value = False  # the critic's value is the plain discounted return of the deterministic policy
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:
         """Actions `[S, A]`; exploration adds N(0, exploration_noise) and clips to [-1, 1]."""

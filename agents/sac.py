@@ -80,6 +80,20 @@ class SAC:
     def _noise(self, batch: int) -> torch.Tensor:
         return lane_randn(self.generators, (batch, self.act_dim), self.device)
 
+    # The critic learns a *soft* value (future entropy bonuses included) of the stochastic policy:
+    # what it is compared with is that policy's soft return (`sample_with_log_prob`, `temperature`).
+    soft_value = True
+
+    @torch.no_grad()
+    def sample_with_log_prob(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A policy sample per seed and its log-probability: `[S, A]` and `[S]` for `[S, obs]`."""
+        action, log_prob = self.actor.sample(obs.unsqueeze(1), self._noise(1))
+        return action.squeeze(1), log_prob.squeeze(1)
+
+    def temperature(self) -> torch.Tensor:
+        """alpha per seed, `[S]`."""
+        return self.log_alpha.detach().exp()
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:
         """Actions `[S, A]` for observations `[S, obs]`; the deterministic action is tanh(mean)."""

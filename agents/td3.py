@@ -37,6 +37,8 @@ class TD3:
         # A tensor, not an int, so the checkpoint restores it in place with everything else.
         self.updates = torch.zeros((), dtype=torch.int64)
 
+    soft_value = False  # the critic's value is the plain discounted return of the deterministic policy
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:
         """Actions `[S, A]`; exploration adds N(0, exploration_noise) and clips to [-1, 1]."""

@@ -243,7 +243,8 @@ def record(
 def report(
     directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/dmc5")],
     out: Annotated[Path | None, typer.Option(help="output folder (default: reports/<suite>)")] = None,
-    band: Annotated[str, typer.Option(help="band around mean curves: ci (95% bootstrap) or std")] = "ci",
+    band: Annotated[str, typer.Option(help="the band of every curve: ci (95% Student-t CI of the mean), std, "
+                                           "minmax (the SAC paper's shading) or none")] = "ci",
     per_seed: Annotated[bool, typer.Option(help="also draw each seed's learning curve as a thin line")] = False,
     seed: Annotated[int, typer.Option(help="random seed of the bootstrap")] = 0,
     reps: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,

@@ -27,6 +27,9 @@ LOOP_PARAMS = {
     "updates_per_step": Param(1, 1, 1000),
     "precision": Param("fp32", choices=("fp32", "bf16")),
     "checkpoint_every": Param(0, 0, MAX_STEPS),     # environment steps between checkpoints; 0: at each evaluation
+    # Episodes per evaluation of the policy a soft critic (SAC's) evaluates, the stochastic one,
+    # to measure by Monte Carlo the soft return its Q estimates; agents with a plain critic need none.
+    "value_episodes": Param(2, 0, 1000),
     "record": Param(True),                          # keep Rerun recordings of a scored evaluation episode
     "record_every": Param(0, 0, MAX_STEPS),         # also record at every k-th evaluation; 0: at the final one only
     # How every random stream derives from the seed (harness/seeding.py). A key of the config,

@@ -25,7 +25,8 @@ from harness.malloc import keep_freed_memory
 from harness.replay import Replay
 
 # 2: the replay keeps each observation once (frames); format 1 kept obs and next_obs.
-CHECKPOINT_FORMAT = 2
+# 3: soft-value episodes (their rows and their envs' generators).
+CHECKPOINT_FORMAT = 3
 
 
 @dataclass
@@ -116,6 +117,52 @@ def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast, captures
     return out
 
 
+def soft_return(rewards: np.ndarray, log_probs: np.ndarray, alpha: float, gamma: float) -> float:
+    """What a soft critic's Q(s0, a0) estimates, measured on one episode of its policy:
+    sum_t gamma^t r_t - alpha * sum_{t>=1} gamma^t log pi(a_t|s_t).
+
+    The entropy bonus starts at t = 1: Q(s0, a0) is the value of a0 already taken. `log_probs[t]`
+    is the log-probability of the action taken at step t.
+    """
+    discounts = gamma ** np.arange(len(rewards))
+    return float(discounts @ rewards - alpha * (discounts[1:] @ log_probs[1:]))
+
+
+def measure_soft_values(agent, envs: list[Env], episodes: int, gamma: float, cast) -> np.ndarray:
+    """`[S, episodes, 5]` for a soft critic: Q(s0, a0) at a sampled a0, the soft return, the return,
+    the discounted return and alpha, from episodes of the stochastic policy that critic evaluates."""
+    s = len(envs)
+    out = np.zeros((s, episodes, 5))
+    alpha = agent.temperature().float().cpu().numpy()
+    for ep in range(episodes):
+        obs = np.stack([env.reset() for env in envs])
+        rewards, log_probs = [[] for _ in envs], [[] for _ in envs]
+        done = np.zeros(s, dtype=bool)
+        first = True
+        while not done.all():
+            with cast:
+                obs_t = torch.as_tensor(obs, device=agent.device)
+                action_t, log_prob_t = agent.sample_with_log_prob(obs_t)
+                if first:
+                    out[:, ep, 0] = agent.q_value(obs_t, action_t).float().cpu().numpy()
+                    first = False
+            action, log_prob = action_t.float().cpu().numpy(), log_prob_t.float().cpu().numpy()
+            for k, env in enumerate(envs):
+                if done[k]:
+                    continue
+                st = env.step(np.nan_to_num(action[k]).clip(-1, 1))
+                rewards[k].append(st.reward)
+                log_probs[k].append(log_prob[k])
+                obs[k], done[k] = st.obs, st.last
+        for k in range(s):
+            r, lp = np.asarray(rewards[k]), np.asarray(log_probs[k])
+            out[k, ep, 1] = soft_return(r, lp, float(alpha[k]), gamma)
+            out[k, ep, 2] = r.sum()
+            out[k, ep, 3] = (gamma ** np.arange(len(r))) @ r
+            out[k, ep, 4] = alpha[k]
+    return out
+
+
 class RunGroup:
     """The state of a training run group, with everything a checkpoint needs in one place."""
 
@@ -129,6 +176,10 @@ class RunGroup:
                      for s in seeds]
         self.eval_envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
                           for s in seeds]
+        # The policy a soft critic evaluates plays on envs of its own, so the evaluation's stay as they are.
+        soft = AGENTS[spec.agent].cls.soft_value and cfg["value_episodes"] > 0
+        self.value_envs = [Env(spec.task, seeding.env_random(s, "value_env"), cfg["episode_steps"],
+                               cfg["action_repeat"]) for s in seeds] if soft else []
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
         self.agent = AGENTS[spec.agent].cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim,
                                             cfg, self.device)
@@ -142,6 +193,7 @@ class RunGroup:
         self.episodes = [0] * self.n
         self.evals: list[list[dict]] = [[] for _ in seeds]
         self.train: list[list[dict]] = [[] for _ in seeds]
+        self.values: list[list[dict]] = [[] for _ in seeds]
         self.failed: dict[int, dict] = {}  # lane -> {"step", "reason"}
         self.elapsed = 0.0
         self.t0 = time.perf_counter()
@@ -157,7 +209,8 @@ class RunGroup:
             "explore_gens": [g.get_state() for g in self.explore_gens],
             "env_rng": [env.rng_state() for env in self.envs],
             "eval_env_rng": [env.rng_state() for env in self.eval_envs],
-            "evals": self.evals, "train": self.train,
+            "value_env_rng": [env.rng_state() for env in self.value_envs],
+            "evals": self.evals, "train": self.train, "values": self.values,
         }, self.replay.arrays())
 
     def load_checkpoint(self) -> bool:
@@ -177,8 +230,11 @@ class RunGroup:
             env.set_rng_state(s)
         for env, s in zip(self.eval_envs, saved["eval_env_rng"]):
             env.set_rng_state(s)
+        for env, s in zip(self.value_envs, saved["value_env_rng"]):
+            env.set_rng_state(s)
         self.step, self.episodes, self.elapsed = saved["step"], saved["episodes"], saved["elapsed"]
         self.evals, self.train, self.failed = saved["evals"], saved["train"], saved["failed"]
+        self.values = saved["values"]
         return True
 
     # -- storage -----------------------------------------------------------------------------
@@ -207,9 +263,16 @@ class RunGroup:
                                       f"{', '.join(seeding.PURPOSES)}",
                     "steps": "environment control steps",
                     "time_limit": "truncation, bootstrapped",
+                    "value_episodes": self.value_protocol(),
                 },
                 "starts": [*starts, start],
             })
+
+    def value_protocol(self) -> str:
+        if not self.value_envs:
+            return "none: the critic's value is the deterministic policy's discounted return (evals.parquet)"
+        return (f"{self.cfg['value_episodes']} episodes of the stochastic policy per evaluation, on the value_env "
+                "stream: the soft critic's Q(s0, a0) against their Monte Carlo soft return (values.parquet)")
 
     def persist(self, state: str, note: str | None = None) -> None:
         """Write every seed's parquet files and status; a failed seed keeps its failure."""
@@ -217,6 +280,7 @@ class RunGroup:
             run = self.spec.run_dir(seed)
             store.write_rows(run / "evals.parquet", self.evals[k], store.EVAL_SCHEMA)
             store.write_rows(run / "train.parquet", self.train[k], store.TRAIN_SCHEMA)
+            store.write_rows(run / "values.parquet", self.values[k], store.VALUE_SCHEMA)
             last = [r["return"] for r in self.evals[k] if r["step"] == self.evals[k][-1]["step"]] if self.evals[k] else []
             extra = {"last_eval_return": float(np.mean(last)) if last else None}
             if k in self.failed:
@@ -242,6 +306,18 @@ class RunGroup:
                     "wall_time_s": now,
                 })
         self.write_recordings(captures, result)
+        if self.value_envs:
+            values = measure_soft_values(self.agent, self.value_envs, cfg["value_episodes"], cfg["gamma"], self.cast)
+            for k, seed in enumerate(self.spec.seeds):
+                if k in self.failed:
+                    continue
+                for ep in range(cfg["value_episodes"]):
+                    q, soft, ret, disc, alpha = map(float, values[k, ep])
+                    self.values[k].append({
+                        "agent": self.spec.agent, "task": self.spec.task, "seed": seed, "step": self.step,
+                        "episode": ep, "q_initial": q, "soft_return": soft, "return": ret,
+                        "discounted_return": disc, "alpha": alpha, "wall_time_s": now,
+                    })
         alive = [k for k in range(self.n) if k not in self.failed]
         return float(result[alive, :, 0].mean()) if alive else float("nan")
 

@@ -16,6 +16,7 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -110,11 +111,15 @@ def at_budget(scores: pd.DataFrame, budget: int) -> pd.DataFrame:
 
 
 def snapshots(scores: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    """'final' and every standard budget that at least one seed reached."""
-    out = {"final": at_final(scores)}
+    """'final' and every standard budget that at least one seed reached, leaving out a budget whose
+    rows are exactly the final ones (at 100k, "100k" is "final": one table, one set of CIs)."""
+    final = at_final(scores)
+    out = {"final": final}
     for label, budget in BUDGETS.items():
         vals = at_budget(scores, budget)
-        if len(vals):
+        same = len(vals) == len(final) and vals.sort_values(RUN_KEYS).reset_index(drop=True).equals(
+            final.sort_values(RUN_KEYS).reset_index(drop=True))
+        if len(vals) and not same:
             out[label] = vals
     return out
 
@@ -208,19 +213,41 @@ def improvement_table(scores: pd.DataFrame, seed: int, reps: int, base: str = "s
     return pd.DataFrame(rows, columns=cols)
 
 
-def curve(g: pd.DataFrame, column: str, band: str, rng: np.random.Generator, reps: int) -> pd.DataFrame:
-    """Mean across seeds per step with a band: 95% bootstrap CI of the mean ('ci') or ± std ('std')."""
+BANDS = {
+    "ci": "95% Student-t CI of the mean across seeds",
+    "std": "± 1 std across seeds",
+    "minmax": "min to max across seeds",
+    "none": "no band",
+}
+
+
+def band_name(band: str) -> str:
+    return BANDS[band]
+
+
+def curve(g: pd.DataFrame, column: str, band: str) -> pd.DataFrame:
+    """Mean across seeds per step, with the report's band around it (`BANDS`).
+
+    'ci' is a Student-t interval, mean ± t(0.975, n-1)·s/√n: with 5 seeds a percentile bootstrap of
+    the mean undercovers (it cannot be wider than the seeds' own spread allows), t does not."""
     rows = []
     for step, s in g.groupby("step"):
-        x = s[column].to_numpy()
+        x = s[column].dropna().to_numpy()
+        if len(x) == 0:
+            continue
         m = float(np.mean(x))
-        if band == "std":
-            sd = float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+        if band == "std" and len(x) > 1:
+            sd = float(np.std(x, ddof=1))
             lo, hi = m - sd, m + sd
+        elif band == "ci" and len(x) > 1:
+            half = float(scipy.stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / np.sqrt(len(x)))
+            lo, hi = m - half, m + half
+        elif band == "minmax":
+            lo, hi = float(np.min(x)), float(np.max(x))
         else:
-            lo, hi = stats.bootstrap_ci(x, stats.mean, rng, reps)
+            lo, hi = m, m
         rows.append({"step": step, "mean": m, "lo": lo, "hi": hi, "n": len(x)})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=["step", "mean", "lo", "hi", "n"])
 
 
 def iqm_curve(scores: pd.DataFrame, agent: str, seed: int, reps: int) -> pd.DataFrame:
@@ -231,7 +258,7 @@ def iqm_curve(scores: pd.DataFrame, agent: str, seed: int, reps: int) -> pd.Data
     for step in sorted(steps):
         at = d[d["step"] == step]
         arrays = [g["return"].to_numpy() / 1000.0 for _, g in at.groupby("task")]
-        point, lo, hi = stats.stratified_ci(arrays, stats.iqm, rng_for(seed, f"iqm/{agent}/{step}"), reps)
+        point, lo, hi = stats.stratified_ci(arrays, stats.aggregate_iqm, rng_for(seed, f"iqm/{agent}/{step}"), reps)
         rows.append({"step": step, "iqm": point, "lo": lo, "hi": hi})
     return pd.DataFrame(rows)
 
@@ -245,17 +272,14 @@ def action_dim(task: str) -> int:
 
 
 def binned(train: pd.DataFrame, column: str, bins: int = 40) -> pd.DataFrame:
-    """Training-episode values averaged in step bins per seed, then mean and std across seeds per bin."""
+    """Training-episode values averaged per seed in step bins: rows (seed, step at the bin's centre, value)."""
     d = train.dropna(subset=[column])
     if d.empty:
-        return pd.DataFrame(columns=["step", "mean", "std"])
+        return pd.DataFrame(columns=["seed", "step", column])
     edges = np.linspace(0, d["step"].max(), bins + 1)
     centre = (edges[:-1] + edges[1:]) / 2
     d = d.assign(step=centre[np.clip(np.searchsorted(edges, d["step"], side="left") - 1, 0, bins - 1)])
-    per_seed = d.groupby(["seed", "step"], as_index=False)[column].mean()
-    out = per_seed.groupby("step")[column].agg(["mean", "std"]).reset_index()
-    out["std"] = out["std"].fillna(0.0)
-    return out
+    return d.groupby(["seed", "step"], as_index=False)[column].mean()
 
 
 # ---------------------------------------------------------------- figures
@@ -309,8 +333,8 @@ def legend(fig: Figure, groups: list[list], ncols: int) -> None:
     fig.legend(handles=handles, loc="outside lower center", ncols=ncols, frameon=False, fontsize=9)
 
 
-def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, band: str, per_seed: bool, seed: int,
-                           reps: int, figures: Path) -> str:
+def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, band: str, per_seed: bool,
+                           figures: Path) -> str:
     """One panel per task, one line per agent, published points with error bars at their steps."""
     tasks = sorted(scores["task"].unique())
     agents = ordered(scores["agent"].unique())
@@ -325,7 +349,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, band: str, 
             g = t[t["agent"] == agent]
             if g.empty:
                 continue
-            c = curve(g, "return", band, rng_for(seed, f"curve/{agent}/{task}"), reps)
+            c = curve(g, "return", band)
             ax.plot(c["step"], c["mean"], color=color(agent), lw=1.8)
             ax.fill_between(c["step"], c["lo"], c["hi"], color=color(agent), alpha=0.2, lw=0)
             if per_seed:
@@ -349,8 +373,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, band: str, 
     points = [Line2D([], [], ls="", marker=MARKERS[labels.index(lb) % len(MARKERS)], color="0.3", mfc="white",
                      label=f"published: {lb}") for lb in labels if lb in used_labels]
     legend(fig, [lines, points], max(len(lines), min(len(points), 4)))
-    what = "95% bootstrap CI of the mean" if band == "ci" else "± 1 std"
-    fig.suptitle(f"Evaluation return, mean over seeds (band: {what})")
+    fig.suptitle(f"Evaluation return, mean over seeds (band: {band_name(band)})")
     return save(fig, figures, "learning_curves")
 
 
@@ -390,7 +413,7 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, figures: Path) ->
     return save(fig, figures, "performance_profile")
 
 
-def temperature_figure(train: pd.DataFrame, figures: Path) -> str | None:
+def temperature_figure(train: pd.DataFrame, band: str, figures: Path) -> str | None:
     """Alpha (log scale) and policy entropy against -dim(A), for the agents that log them (SAC's)."""
     d = train.dropna(subset=["alpha"])
     if d.empty:
@@ -403,12 +426,11 @@ def temperature_figure(train: pd.DataFrame, figures: Path) -> str | None:
         for agent in agents:
             g = t[t["agent"] == agent]
             for r, column in enumerate(("alpha", "entropy")):
-                b = binned(g, column)
+                b = curve(binned(g, column), column, band)
                 if b.empty:
                     continue
                 axes[r, i].plot(b["step"], b["mean"], color=color(agent), lw=1.8)
-                axes[r, i].fill_between(b["step"], b["mean"] - b["std"], b["mean"] + b["std"], color=color(agent),
-                                        alpha=0.2, lw=0)
+                axes[r, i].fill_between(b["step"], b["lo"], b["hi"], color=color(agent), alpha=0.2, lw=0)
         positive = t["alpha"][t["alpha"] > 0]
         if len(positive) and positive.max() > 10 * positive.min():  # log scale only across a decade or more
             axes[0, i].set_yscale("log")
@@ -419,35 +441,54 @@ def temperature_figure(train: pd.DataFrame, figures: Path) -> str | None:
         axes[1, i].axhline(target, color="black", ls="--", lw=1)
         axes[1, i].annotate(f"target −dim(A) = {target}", (0.02, target), xycoords=("axes fraction", "data"),
                             textcoords="offset points", xytext=(0, 4), fontsize=8)
-        finish_axis(axes[1, i], None, "policy entropy")
+        finish_axis(axes[1, i], None, "policy entropy (nats)")
         axes[1, i].set_xlabel("environment steps")
     handles = [Line2D([], [], color=color(a), lw=2, label=a) for a in agents]
     handles.append(Line2D([], [], color="black", ls="--", lw=1, label="target entropy −dim(A)"))
     legend(fig, [handles], len(handles))
-    fig.suptitle("SAC temperature and policy entropy over training (mean ± std across seeds)")
+    fig.suptitle(f"SAC temperature and policy entropy over training\n(mean over seeds; band: {band_name(band)})")
     return save(fig, figures, "temperature_entropy")
 
 
-def overestimation_figure(scores: pd.DataFrame, figures: Path) -> str:
-    """Critic's Q(s0) against the discounted return actually earned from s0, per task and agent."""
-    tasks = sorted(scores["task"].unique())
-    agents = ordered(scores["agent"].unique())
-    fig, axes = panels(len(tasks))
-    for ax, task in zip(axes[0], tasks):
-        t = scores[scores["task"] == task]
-        for agent in agents:
-            g = t[t["agent"] == agent].groupby("step")[["q_initial", "discounted_return"]].mean()
-            if g.empty:
-                continue
-            ax.plot(g.index, g["q_initial"], color=color(agent), lw=1.8)
-            ax.plot(g.index, g["discounted_return"], color=color(agent), lw=1.4, ls="--")
-        finish_axis(ax, task, "discounted return from $s_0$")
-        ax.set_xlabel("environment steps")
-    lines = [Line2D([], [], color=color(a), lw=2, label=a) for a in agents]
-    styles = [Line2D([], [], color="0.3", lw=1.8, label=r"critic $Q(s_0, \pi(s_0))$"),
-              Line2D([], [], color="0.3", lw=1.4, ls="--", label="measured discounted return")]
+def soft_critic(agent: str) -> bool:
+    """Whether an agent's critic learns a soft value (SAC's): it is then compared with soft returns."""
+    from agents import AGENTS
+
+    return agent in AGENTS and AGENTS[agent].cls.soft_value
+
+
+def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, band: str, figures: Path) -> str | None:
+    """Each critic against the return it is trained to predict, on the policy it evaluates (as in the
+    TD3 paper's Figure 1): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
+    stochastic policy (values.parquet), a plain critic's Q(s0, pi(s0)) against the discounted return
+    of the deterministic policy (evals.parquet). Soft and plain values are on separate rows."""
+    soft = values.groupby(RUN_KEYS + ["step"], as_index=False)[["q_initial", "soft_return"]].mean()
+    plain = scores[~scores["agent"].map(soft_critic)]
+    rows = [(d, target, label) for d, target, label in (
+        (soft, "soft_return", "soft value from $s_0$"), (plain, "discounted_return", "discounted return from $s_0$"))
+        if not d.empty]
+    if not rows:
+        return None
+    tasks = sorted(set(scores["task"]) | set(soft["task"]))
+    fig, axes = panels(len(tasks), rows=len(rows))
+    agents = []
+    for r, (data, target, label) in enumerate(rows):
+        for i, task in enumerate(tasks):
+            ax, t = axes[r, i], data[data["task"] == task]
+            for agent in ordered(t["agent"].unique()):
+                agents.append(agent)
+                g = t[t["agent"] == agent]
+                for column, ls in (("q_initial", "-"), (target, "--")):
+                    c = curve(g, column, band)
+                    ax.plot(c["step"], c["mean"], color=color(agent), lw=1.6, ls=ls)
+                    ax.fill_between(c["step"], c["lo"], c["hi"], color=color(agent), alpha=0.12, lw=0)
+            finish_axis(ax, task if r == 0 else None, label)
+            ax.set_xlabel("environment steps")
+    lines = [Line2D([], [], color=color(a), lw=2, label=a) for a in ordered(set(agents))]
+    styles = [Line2D([], [], color="0.3", lw=1.6, label="critic's Q at the first state"),
+              Line2D([], [], color="0.3", lw=1.6, ls="--", label="return it predicts, measured")]
     legend(fig, [lines, styles], len(lines))
-    fig.suptitle("Critic estimate at the first state vs the discounted return measured (mean over seeds)")
+    fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band: {band_name(band)})")
     return save(fig, figures, "overestimation")
 
 
@@ -574,14 +615,15 @@ def credits_section() -> list[str]:
 def write_report(directory: Path, out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
                  reps: int = 2000) -> Path:
     """Read a suite's results folder and write report.md, figures/ and tables/ under `out`."""
-    if band not in ("ci", "std"):
-        raise UserError(f"--band must be ci or std, got {band!r}")
+    if band not in BANDS:
+        raise UserError(f"--band must be one of {', '.join(BANDS)}, got {band!r}")
     if reps <= 0:
         raise UserError(f"--reps must be positive, got {reps}")
     directory, out = Path(directory), Path(out)
     runs = read_runs(directory)
     evals = store.load(directory, "evals")
     train = store.load(directory, "train")
+    values = store.load(directory, "values")
     figures, tables = out / "figures", out / "tables"
     tables.mkdir(parents=True, exist_ok=True)
     written = {"runs": runs}
@@ -602,9 +644,9 @@ def write_report(directory: Path, out: Path, band: str = "ci", per_seed: bool = 
         written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi}
 
         md += ["## Learning curves", "",
-               image(learning_curves_figure(scores, refs, band, per_seed, seed, reps, figures), "learning curves"), "",
-               "One panel per task; lines are the mean over seeds, "
-               + ("the band a 95% bootstrap CI of that mean" if band == "ci" else "the band ± 1 std across seeds")
+               image(learning_curves_figure(scores, refs, band, per_seed, figures), "learning curves"), "",
+               "One panel per task; lines are the mean over seeds"
+               + f"; band: {band_name(band)}"
                + ("; thin lines are single seeds" if per_seed else "")
                + ". Open markers with error bars (± std) are published numbers, coloured by agent and shaped by "
                "source, nudged sideways a little where several share a step.", ""]
@@ -616,15 +658,24 @@ def write_report(directory: Path, out: Path, band: str = "ci", per_seed: bool = 
                "### Performance profile", "", image(profile_figure(at_final(scores), seed, reps, figures),
                                                     "performance profile"), "",
                "Fraction of runs (averaged over tasks) whose final score exceeds τ.", ""]
-        temperature = temperature_figure(train, figures) if not train.empty else None
+        temperature = temperature_figure(train, band, figures) if not train.empty else None
         if temperature:
             md += ["## SAC temperature and entropy", "", image(temperature, "alpha and entropy"), "",
                    "From training episodes. `sac` learns α toward the target entropy −dim(A); `sac-fixed` keeps α "
                    "fixed and is shown for contrast.", ""]
-        md += ["## Q overestimation", "", image(overestimation_figure(scores, figures), "overestimation"), "",
-               "Solid: the critic's Q at each evaluation episode's first state under the evaluation action; dashed: "
-               "the discounted return that episode then earned. Solid above dashed means overestimation. SAC's soft "
-               "Q also counts future entropy bonuses, so part of its gap is by definition.", ""]
+        over = overestimation_figure(scores, values, band, figures)
+        if over:
+            missing = sorted(a for a in scores["agent"].unique() if soft_critic(a) and a not in set(values["agent"]))
+            md += ["## Q overestimation", "", image(over, "overestimation"), "",
+                   "Each critic against the return it is trained to predict, measured by Monte Carlo on the policy it "
+                   "evaluates. Top row (SAC, a soft critic): Q(s0, a0) at a sampled first action against the soft "
+                   "return Σ γ^t r_t − α Σ_{t≥1} γ^t log π(a_t|s_t) of the stochastic policy, from extra "
+                   "episodes each evaluation plays (`value_episodes`). Other row (TD3, DDPG): Q(s0, π(s0)) against "
+                   "the discounted return of the deterministic evaluation episodes. Solid above dashed means the "
+                   f"critic overestimates. Band: {band_name(band)}.", ""]
+            if missing:
+                md += [f"No soft-return measurements for {', '.join(missing)} (results made before `values.parquet`): "
+                       "their soft critics are not compared with a plain return.", ""]
     if not evals.empty:
         md += compute_section(runs, evals)
     md += credits_section()

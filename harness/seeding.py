@@ -11,7 +11,7 @@ import torch
 
 # Recorded in every run's configuration: results made under another scheme are other experiments.
 SCHEME = "seedsequence-1"
-PURPOSES = ("init", "noise", "replay", "explore", "train_env", "eval_env", "record_env")
+PURPOSES = ("init", "noise", "replay", "explore", "train_env", "eval_env", "record_env", "value_env")
 MAX_SEED = 2**32 - 1
 
 

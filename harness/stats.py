@@ -32,7 +32,29 @@ def median(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.median(x, axis=axis)
 
 
-AGGREGATES: dict[str, Statistic] = {"IQM": iqm, "mean": mean, "median": median, "optimality gap": optimality_gap}
+# Aggregates over tasks, by rliable's definitions: the mean and the median are of the per-task
+# mean scores (each task weighs the same however many runs it has); IQM and the optimality gap
+# pool every run of every task. Each takes one array of run scores per task (`[..., runs]`, so
+# that bootstrap resamples `[reps, runs]` go through in one call).
+def aggregate_iqm(tasks: list[np.ndarray]) -> np.ndarray:
+    return iqm(np.concatenate(tasks, axis=-1), axis=-1)
+
+
+def aggregate_optimality_gap(tasks: list[np.ndarray]) -> np.ndarray:
+    return optimality_gap(np.concatenate(tasks, axis=-1), axis=-1)
+
+
+def aggregate_mean(tasks: list[np.ndarray]) -> np.ndarray:
+    return np.mean([np.mean(t, axis=-1) for t in tasks], axis=0)
+
+
+def aggregate_median(tasks: list[np.ndarray]) -> np.ndarray:
+    return np.median([np.mean(t, axis=-1) for t in tasks], axis=0)
+
+
+Aggregate = Callable[[list[np.ndarray]], np.ndarray]
+AGGREGATES: dict[str, Aggregate] = {"IQM": aggregate_iqm, "mean": aggregate_mean, "median": aggregate_median,
+                                    "optimality gap": aggregate_optimality_gap}
 
 
 def welch_z(mean_a: float, std_a: float, n_a: int, mean_b: float, std_b: float, n_b: int) -> float:
@@ -73,11 +95,11 @@ def stratified_resample(scores: list[np.ndarray], rng: np.random.Generator, reps
     return out
 
 
-def stratified_ci(scores: list[np.ndarray], statistic: Statistic, rng: np.random.Generator, reps: int = 2000,
+def stratified_ci(scores: list[np.ndarray], aggregate: Aggregate, rng: np.random.Generator, reps: int = 2000,
                   level: float = 0.95) -> tuple[float, float, float]:
-    """`statistic` of all runs of all tasks pooled, with a stratified bootstrap interval: (point, lo, hi)."""
-    point = statistic(np.concatenate([np.asarray(s, dtype=float) for s in scores]), axis=-1)
-    samples = statistic(np.concatenate(stratified_resample(scores, rng, reps), axis=1), axis=-1)
+    """An aggregate over tasks (one of AGGREGATES), with a stratified bootstrap interval: (point, lo, hi)."""
+    point = aggregate([np.asarray(s, dtype=float) for s in scores])
+    samples = aggregate(stratified_resample(scores, rng, reps))
     lo, hi = percentile_interval(samples, level)
     return float(point), float(lo), float(hi)
 

@@ -1,7 +1,7 @@
 """How runs are stored: the folder layout, the parquet schemas, and atomic writes.
 
     <root>/<suite>/runs/agent=<a>/task=<t>/seed=<s>/
-        config.json  evals.parquet  train.parquet  status.json  checkpoint/  rollouts/
+        config.json  evals.parquet  train.parquet  values.parquet  status.json  policy/  rollouts/
     <root>/<suite>/logs/<agent>_<task>.log
 
 Every file is written to a temporary file in the same folder and moved into place with
@@ -33,6 +33,18 @@ EVAL_SCHEMA = pa.schema(KEYS + [
     ("return", pa.float64()),
     ("discounted_return", pa.float64()),  # sum_t gamma^t r_t from the first state
     ("q_initial", pa.float64()),          # the critic's estimate of that, at the first state
+    ("wall_time_s", pa.float64()),
+])
+# Episodes of the policy a soft critic evaluates (SAC's stochastic one), to compare the critic with
+# the return it is trained to predict; empty for agents whose critic's value is the plain return.
+VALUE_SCHEMA = pa.schema(KEYS + [
+    ("step", pa.int64()),
+    ("episode", pa.int64()),
+    ("q_initial", pa.float64()),      # the critic's Q(s0, a0) at the sampled first action
+    ("soft_return", pa.float64()),    # sum_t gamma^t r_t - alpha sum_{t>=1} gamma^t log pi(a_t|s_t)
+    ("return", pa.float64()),
+    ("discounted_return", pa.float64()),
+    ("alpha", pa.float64()),
     ("wall_time_s", pa.float64()),
 ])
 TRAIN_SCHEMA = pa.schema(KEYS + [
@@ -218,6 +230,8 @@ def run_dirs(root: Path) -> list[Path]:
 
 
 RESULT_FILES = ("config.json", "status.json", "evals.parquet", "train.parquet")
+LATER_FILES = ("values.parquet",)  # results files of runs made since they exist: copied where present
+SCHEMAS = {"evals": EVAL_SCHEMA, "train": TRAIN_SCHEMA, "values": VALUE_SCHEMA}
 
 
 def export_done(root: Path, dest: Path) -> tuple[list[Path], list[Path]]:
@@ -239,19 +253,19 @@ def export_done(root: Path, dest: Path) -> tuple[list[Path], list[Path]]:
             continue
         target = Path(dest) / run.relative_to(root)
         target.mkdir(parents=True, exist_ok=True)
-        for name in RESULT_FILES:
+        for name in RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file()):
             shutil.copyfile(run / name, target / name)
         copied.append(target)
     return copied, left
 
 
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
-    """Every run's `evals` (or `train`) rows under a suite folder, as one DataFrame.
+    """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame.
 
     A file that cannot be read, or lacks the schema's columns, is left out with a one-line
     warning naming it: one broken run must not cost a report over a hundred.
     """
-    schema = EVAL_SCHEMA if kind == "evals" else TRAIN_SCHEMA
+    schema = SCHEMAS[kind]
     frames = []
     for run in run_dirs(root):
         path = run / f"{kind}.parquet"

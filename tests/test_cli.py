@@ -84,7 +84,8 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path):
     assert result.returncode == 0, result.stderr
     assert "copied 3 done runs" in result.stdout and "left out 1 not done" in result.stdout
     copied = sorted(p.relative_to(dest) for p in dest.rglob("*") if p.is_file())
-    assert len(copied) == 3 * 4 and {p.name for p in copied} == set(store.RESULT_FILES)
+    files = set(store.RESULT_FILES + store.LATER_FILES)
+    assert len(copied) == 3 * len(files) and {p.name for p in copied} == files
     assert not (dest / unfinished.relative_to(suite_dir)).exists()
     run = store.run_dir(tmp_path, "smoke", "td3", "cartpole-swingup", 0)
     pd.testing.assert_frame_equal(pd.read_parquet(dest / run.relative_to(suite_dir) / "evals.parquet"),

@@ -18,7 +18,7 @@ import torch
 
 from conftest import harness_cmd
 from harness import checkpoint, cli, lock, runstate, scheduler, store, suite
-from harness.loop import GroupSpec, train_group
+from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
@@ -246,7 +246,7 @@ def test_export_leaves_out_a_done_run_without_its_files_and_refuses_a_file(train
 def test_a_checkpoint_with_a_valid_checksum_but_other_content_is_skipped(tmp_path):
     cfg = suite.load("smoke").config("sac", TASK, TINY)
     spec = GroupSpec("smoke", "sac", TASK, [0, 1], cfg, tmp_path)
-    checkpoint.save(spec.checkpoint_path, {"config_hash": spec_hash(cfg), "format": 2, "step": 200}, {})
+    checkpoint.save(spec.checkpoint_path, {"config_hash": spec_hash(cfg), "format": CHECKPOINT_FORMAT, "step": 200}, {})
     events = []
     assert train_group(spec, lambda p: events.append(p.event))
     assert any(e and "does not hold this group's state" in e for e in events)

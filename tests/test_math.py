@@ -254,3 +254,33 @@ def test_bf16_q_values_and_policy_outputs_are_fp32():
         q = agent.critic(b["obs"], b["action"])
         mean, log_std = agent.actor(b["obs"])
     assert q.dtype == mean.dtype == log_std.dtype == torch.float32
+
+
+def test_soft_return_counts_rewards_from_0_and_entropy_bonuses_from_1():
+    from harness.loop import soft_return
+
+    rewards, log_probs, alpha, gamma = np.array([1.0, 2.0, 3.0]), np.array([-0.5, -1.0, -2.0]), 0.1, 0.9
+    by_hand = 1.0 + 0.9 * (2.0 - 0.1 * -1.0) + 0.81 * (3.0 - 0.1 * -2.0)  # a0's log-prob does not count
+    assert soft_return(rewards, log_probs, alpha, gamma) == pytest.approx(by_hand)
+    assert soft_return(rewards, log_probs, 0.0, gamma) == pytest.approx(1.0 + 0.9 * 2.0 + 0.81 * 3.0)
+
+
+def test_a_soft_critic_is_measured_on_its_own_policy_and_a_plain_one_is_not(tmp_path):
+    """SAC groups write values.parquet (stochastic episodes on their own env stream); TD3 writes none."""
+    import pandas as pd
+
+    from harness import suite
+    from harness.loop import GroupSpec, train_group
+
+    settings = {"steps": 200, "eval_every": 100, "eval_episodes": 1, "episode_steps": 50, "init_steps": 100,
+                "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 3}
+    for agent in ("sac", "td3"):
+        cfg = suite.load("smoke").config(agent, "cartpole-swingup", settings)
+        train_group(GroupSpec("smoke", agent, "cartpole-swingup", [0, 1], cfg, tmp_path), lambda p: None)
+    run = tmp_path / "smoke" / "runs" / "agent=sac" / "task=cartpole-swingup" / "seed=0"
+    values, evals = pd.read_parquet(run / "values.parquet"), pd.read_parquet(run / "evals.parquet")
+    assert sorted(values["step"].unique()) == [0, 100, 200] and len(values) == 9
+    assert (values["alpha"] > 0).all() and (values["soft_return"] > values["discounted_return"]).all()
+    assert not values["return"].isin(evals["return"]).any()  # other episodes than the scored ones
+    plain = tmp_path / "smoke" / "runs" / "agent=td3" / "task=cartpole-swingup" / "seed=0" / "values.parquet"
+    assert len(pd.read_parquet(plain)) == 0

@@ -87,7 +87,8 @@ def test_final_table_matches_hand_computed_values(made):
     assert cell(perf, "100k", "td3", "reacher-easy")["n_seeds"] == 4
     assert cell(perf, "100k", "td3", "reacher-easy")["mean"] == pytest.approx(50 + 100 + 32.5 + 0.5)
     assert cell(perf, "final", "td3", "cartpole-swingup")["n_seeds"] == 3  # seed 3 is pending
-    assert set(perf["budget"]) == {"final", "100k", "500k"}  # nothing reached 1M
+    # Nothing reached 1M, and the 500k rows are exactly the final ones: one table for both.
+    assert set(perf["budget"]) == {"final", "100k"}
 
 
 def test_published_numbers_sit_beside_ours_at_the_same_step(made):
@@ -117,7 +118,8 @@ def test_aggregates_match_hand_computed_values(made):
     # IQM drops the two lowest and two highest: mean(.7205, .8005, .8005, .8105).
     assert sac.at["IQM", "value"] == pytest.approx((0.7205 + 0.8005 + 0.8005 + 0.8105) / 4)
     assert sac.at["mean", "value"] == pytest.approx((833.0 + 733.0) / 2 / 1000)
-    assert sac.at["median", "value"] == pytest.approx(0.8005)
+    # rliable's median across tasks is of per-task means (0.833 and 0.733), not of the pooled runs (0.8005).
+    assert sac.at["median", "value"] == pytest.approx((0.833 + 0.733) / 2)
     assert sac.at["optimality gap", "value"] == pytest.approx(1 - (833.0 + 733.0) / 2 / 1000)
     assert (sac["ci_low"] <= sac["value"] + 1e-12).all() and (sac["value"] <= sac["ci_high"] + 1e-12).all()
     assert set(sac["n_tasks"]) == {2} and set(sac["n_runs"]) == {8}
@@ -133,11 +135,34 @@ def test_aggregates_are_deterministic_under_a_seed(suite):
     assert not a["ci_low"].equals(report.aggregate_table(scores, 6, 200)["ci_low"])
 
 
-def test_std_band_is_mean_plus_minus_std():
-    g = pd.DataFrame({"step": [0, 0, 0], "return": [1.0, 2.0, 6.0]})
-    c = report.curve(g, "return", "std", np.random.default_rng(0), 10).iloc[0]
-    assert (c["mean"], c["lo"], c["hi"]) == pytest.approx((3.0, 3.0 - np.std([1, 2, 6], ddof=1),
-                                                           3.0 + np.std([1, 2, 6], ddof=1)))
+BAND_SEEDS = pd.DataFrame({"step": [0, 0, 0], "return": [1.0, 2.0, 6.0]})  # mean 3, sample std sqrt(7)
+
+
+@pytest.mark.parametrize("band, half", [
+    ("std", np.sqrt(7)),
+    ("ci", 4.302652729749464 * np.sqrt(7) / np.sqrt(3)),  # t(0.975, 2 degrees of freedom), from a t table
+    ("none", 0.0),
+])
+def test_bands_around_the_mean(band, half):
+    c = report.curve(BAND_SEEDS, "return", band).iloc[0]
+    assert (c["mean"], c["lo"], c["hi"]) == pytest.approx((3.0, 3.0 - half, 3.0 + half))
+
+
+def test_minmax_band_is_the_seeds_range():
+    c = report.curve(BAND_SEEDS, "return", "minmax").iloc[0]
+    assert (c["lo"], c["hi"]) == (1.0, 6.0)
+
+
+def test_the_t_interval_covers_at_about_the_nominal_rate_with_5_seeds():
+    """Where the percentile bootstrap of the mean undercovers with 5 seeds (about 0.83 here), t holds 0.95."""
+    rng = np.random.default_rng(0)
+    trials = 2000
+    draws = rng.normal(10.0, 3.0, size=(trials, 5))
+    covered = 0
+    for x in draws:
+        c = report.curve(pd.DataFrame({"step": 0, "return": x}), "return", "ci").iloc[0]
+        covered += c["lo"] <= 10.0 <= c["hi"]
+    assert 0.93 <= covered / trials <= 0.97
 
 
 def test_figures_are_written_and_linked(made):
@@ -182,3 +207,12 @@ def test_cli_report_on_a_folder_without_runs_exits_2(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip().startswith("harness: error: no runs under")
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_the_same_runs_published_twice_count_once():
+    refs = report.reference.load()
+    walk = refs[(refs["agent"] == "sac") & (refs["task"] == "humanoid-walk") & (refs["env_steps"] == 500_000)]
+    assert list(walk["mean_return"]).count(185.1) == 1  # SimBa's runs, also shipped as SimbaV2's baseline
+    assert "SimBa repo" in set(walk["label"])
+    keys = ["agent", "task", "env_steps", "mean_return", "std_or_ci", "n_seeds"]
+    assert not refs.duplicated(subset=keys).any()

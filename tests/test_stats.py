@@ -62,19 +62,45 @@ def test_performance_profile_by_hand():
 
 
 def test_stratified_bootstrap_resamples_within_tasks():
-    # Task A is all 0, task B all 1: whatever is drawn *within* each task, the pooled mean stays 3/5.
+    # Task A is all 0, task B all 1: whatever is drawn *within* each task, the pooled IQM (of
+    # 0, 0, 1, 1, 1: the middle three after cutting one from each end, 0, 1, 1) stays 2/3.
     # A bootstrap that mixed tasks would move it.
     scores = [np.zeros(2), np.ones(3)]
-    point, lo, hi = stats.stratified_ci(scores, stats.mean, np.random.default_rng(0), reps=500)
-    assert (point, lo, hi) == pytest.approx((0.6, 0.6, 0.6))
+    point, lo, hi = stats.stratified_ci(scores, stats.aggregate_iqm, np.random.default_rng(0), reps=500)
+    assert (point, lo, hi) == pytest.approx((2 / 3, 2 / 3, 2 / 3))
+
+
+# Three tasks with 2, 3 and 3 runs: per-task means 0.2, 0.5, 0.9.
+UNEVEN = [np.array([0.1, 0.3]), np.array([0.4, 0.5, 0.6]), np.array([0.9, 0.9, 0.9])]
+
+
+def test_mean_and_median_across_tasks_are_of_per_task_means_as_rliable_defines_them():
+    assert stats.aggregate_mean(UNEVEN) == pytest.approx((0.2 + 0.5 + 0.9) / 3)
+    assert stats.aggregate_median(UNEVEN) == pytest.approx(0.5)
+    # Pooling the 8 runs would give another mean (4.6 / 8) and another median (0.55).
+    assert stats.aggregate_mean(UNEVEN) != pytest.approx(4.6 / 8)
+    assert stats.aggregate_median(UNEVEN) != pytest.approx(0.55)
+
+
+def test_iqm_and_optimality_gap_across_tasks_pool_every_run():
+    # The 8 runs sorted: .1 .3 .4 .5 .6 .9 .9 .9; int(0.25 * 8) = 2 cut from each end: .4 .5 .6 .9.
+    assert stats.aggregate_iqm(UNEVEN) == pytest.approx((0.4 + 0.5 + 0.6 + 0.9) / 4)
+    # 1 - x summed over runs: .9 + .7 + .6 + .5 + .4 + .1 * 3 = 3.4, over 8 runs.
+    assert stats.aggregate_optimality_gap(UNEVEN) == pytest.approx(3.4 / 8)
+
+
+def test_aggregates_take_bootstrap_resamples_in_one_call():
+    reps = [np.tile(t, (4, 1)) for t in UNEVEN]  # four identical resamples
+    for fn in stats.AGGREGATES.values():
+        assert fn(reps) == pytest.approx([fn(UNEVEN)] * 4)
 
 
 def test_stratified_bootstrap_is_deterministic_under_a_seed():
     rng = np.random.default_rng(3)
     scores = [rng.uniform(size=5), rng.uniform(size=4), rng.uniform(size=5)]
-    a = stats.stratified_ci(scores, stats.iqm, np.random.default_rng(7), reps=300)
-    b = stats.stratified_ci(scores, stats.iqm, np.random.default_rng(7), reps=300)
-    c = stats.stratified_ci(scores, stats.iqm, np.random.default_rng(8), reps=300)
+    a = stats.stratified_ci(scores, stats.aggregate_iqm, np.random.default_rng(7), reps=300)
+    b = stats.stratified_ci(scores, stats.aggregate_iqm, np.random.default_rng(7), reps=300)
+    c = stats.stratified_ci(scores, stats.aggregate_iqm, np.random.default_rng(8), reps=300)
     assert a == b
     assert a[0] == c[0] and a[1:] != c[1:]
     assert a[0] == pytest.approx(stats.iqm(np.concatenate(scores)))
