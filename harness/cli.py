@@ -113,7 +113,7 @@ def run(
     root = Path(out)
     s = suites.load(suite)
     seed_ids = parse_seeds(seeds, seed_list, s.seeds)
-    agent_names = pick("agent", agents, s.agents, list(AGENTS))
+    agent_names = pick("agent", agents, s.agents, [*AGENTS, *s.variants])
     task_names = pick("task", tasks, s.tasks, TASKS)
     overrides = parse_sets(set_)
     if steps is not None:
@@ -178,7 +178,11 @@ def list_() -> None:
 
     console.print("[bold]suites[/bold]")
     for name in suites.available():
-        console.print(f"  {name:10} {suites.load(name).description}")
+        s = suites.load(name)
+        console.print(f"  {name:10} {s.description}")
+        for variant, v in s.variants.items():
+            settings = ", ".join(f"{k} = {val!r}" for k, val in v.overrides.items())
+            console.print(f"    {variant}: {v.base} with {settings}", soft_wrap=True)
     console.print("[bold]agents[/bold]")
     for name, spec in AGENTS.items():
         console.print(f"  {name:10} {spec.description}")
@@ -241,19 +245,19 @@ def record(
 
 @app.command()
 def report(
-    directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/dmc5")],
-    out: Annotated[Path | None, typer.Option(help="output folder (default: reports/<suite>)")] = None,
+    directories: Annotated[list[Path], typer.Argument(help="one or more suites' results folders, e.g. results/dmc5")],
+    out: Annotated[Path | None, typer.Option(help="output folder (default: reports/<first folder's suite>)")] = None,
     band: Annotated[str, typer.Option(help="the band of every curve: ci (95% Student-t CI of the mean), std, "
                                            "minmax (the SAC paper's shading) or none")] = "ci",
     per_seed: Annotated[bool, typer.Option(help="also draw each seed's learning curve as a thin line")] = False,
     seed: Annotated[int, typer.Option(help="random seed of the bootstrap")] = 0,
     reps: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
 ) -> None:
-    """Tables, figures and report.md for a suite's results, finished or not."""
+    """Tables, figures and report.md for one or more suites' results, finished or not."""
     from harness.report import write_report
 
-    target = out if out is not None else Path("reports") / directory.resolve().name
-    path = write_report(directory, target, band=band, per_seed=per_seed, seed=seed, reps=reps)
+    target = out if out is not None else Path("reports") / directories[0].resolve().name
+    path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps)
     console.print(f"report in {path}")
 
 

@@ -9,14 +9,14 @@ an uninterrupted one.
 import contextlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from agents import AGENTS
+from agents import AGENTS, AgentSpec
 from harness import checkpoint, policy, runstate, seeding, store
 from harness.config import config_hash
 from harness.errors import UserError
@@ -38,6 +38,12 @@ class GroupSpec:
     config: dict
     root: Path
     device: str = "cpu"
+    base: str = ""  # the registered agent a suite's variant is ("": `agent` itself)
+    overrides: dict = field(default_factory=dict)  # the variant's own settings
+
+    @property
+    def registered(self) -> AgentSpec:
+        return AGENTS[self.base or self.agent]
 
     @property
     def name(self) -> str:
@@ -177,11 +183,11 @@ class RunGroup:
         self.eval_envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
                           for s in seeds]
         # The policy a soft critic evaluates plays on envs of its own, so the evaluation's stay as they are.
-        soft = AGENTS[spec.agent].cls.soft_value and cfg["value_episodes"] > 0
+        soft = spec.registered.cls.soft_value and cfg["value_episodes"] > 0
         self.value_envs = [Env(spec.task, seeding.env_random(s, "value_env"), cfg["episode_steps"],
                                cfg["action_repeat"]) for s in seeds] if soft else []
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
-        self.agent = AGENTS[spec.agent].cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim,
+        self.agent = spec.registered.cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim,
                                             cfg, self.device)
         capacity = min(cfg["replay_size"], cfg["steps"] // cfg["action_repeat"])
         self.replay = Replay(seeding.generators(seeds, "replay", self.device), capacity, self.obs_dim,
@@ -253,7 +259,8 @@ class RunGroup:
             path = spec.run_dir(seed) / "config.json"
             starts = (store.read_config(path.parent) or {}).get("starts", []) if self.step else []
             store.write_json(path, {
-                "suite": spec.suite, "agent": spec.agent, "task": spec.task, "seed": seed,
+                "suite": spec.suite, "agent": spec.agent, "base_agent": spec.base or spec.agent,
+                "overrides": spec.overrides, "task": spec.task, "seed": seed,
                 "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
                 "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
                 "protocol": {

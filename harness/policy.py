@@ -48,11 +48,12 @@ def load(run: Path, step: int | None = None, device: str = "cpu"):
     if state is None:
         raise UserError(f"policy file for step {step} in {run} is unreadable")
     where = str(run / "config.json")
-    cfg = config.resolve(str(meta.get("agent")), [(where, meta["config"])])  # every key and bound checked
+    base = str(meta.get("base_agent", meta.get("agent")))  # a suite's variant is its base agent, configured
+    cfg = config.resolve(base, [(where, meta["config"])])  # every key and bound checked
     try:
         env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
         seeds = [meta["seed"]]  # unused generators: the weights are loaded, the policy acts deterministically
-        agent = AGENTS[meta["agent"]].cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
+        agent = AGENTS[base].cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
                                           torch.device(device))
         agent.actor.load_state_dict(state["actor"])
         agent.critic.load_state_dict(state["critic"])

@@ -29,7 +29,6 @@ import rerun.blueprint as rrb
 import torch
 from PIL import Image
 
-from agents import AGENTS
 from agents.sac import SAC, squashed_log_prob
 from harness import policy, seeding, store
 from harness.env import Env, split_task
@@ -456,9 +455,10 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
 
 def find_run(directory: Path, agent: str, task: str, seed: int) -> Path:
     """The run folder of (agent, task, seed) under a suite folder, or a UserError that says what exists."""
-    if agent not in AGENTS:
-        raise unknown("agent", agent, list(AGENTS))
     split_task(task)
+    agents = sorted({store.run_id(r)[0] for r in store.run_dirs(directory)})
+    if agent not in agents:
+        raise unknown("agent", agent, agents)
     run = directory / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
     if not run.is_dir():
         have = sorted(p.relative_to(directory / "runs").as_posix()

@@ -8,6 +8,7 @@ runs got that far; "final" is each (agent, task)'s furthest evaluation.
     <out>/report.md  <out>/figures/*.png|svg  <out>/tables/*.csv
 """
 
+import json
 import warnings
 import zlib
 from collections.abc import Iterable
@@ -82,7 +83,8 @@ def read_runs(directory: Path) -> pd.DataFrame:
         rows.append({"agent": agent, "task": task, "seed": int(seed), "state": st.get("state", "unknown"),
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
-                     "device": meta.get("device", ""),
+                     "device": meta.get("device", ""), "base_agent": meta.get("base_agent", agent),
+                     "overrides": json.dumps(meta.get("overrides", {}), sort_keys=True),
                      # Runs written before config.json kept `group_seeds` count as one group per cell.
                      "group": ",".join(map(str, meta.get("group_seeds", []))),
                      "commits": " ".join(dict.fromkeys(str(s.get("git_commit") or "?")[:8] for s in starts)),
@@ -373,7 +375,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, band: str, 
     points = [Line2D([], [], ls="", marker=MARKERS[labels.index(lb) % len(MARKERS)], color="0.3", mfc="white",
                      label=f"published: {lb}") for lb in labels if lb in used_labels]
     legend(fig, [lines, points], max(len(lines), min(len(points), 4)))
-    fig.suptitle(f"Evaluation return, mean over seeds (band: {band_name(band)})")
+    fig.suptitle(f"Evaluation return, mean over seeds\n(band: {band_name(band)})")
     return save(fig, figures, "learning_curves")
 
 
@@ -450,20 +452,22 @@ def temperature_figure(train: pd.DataFrame, band: str, figures: Path) -> str | N
     return save(fig, figures, "temperature_entropy")
 
 
-def soft_critic(agent: str) -> bool:
-    """Whether an agent's critic learns a soft value (SAC's): it is then compared with soft returns."""
+def soft_critics(runs: pd.DataFrame) -> set[str]:
+    """The agents whose critic learns a soft value (SAC's, and variants of it): they are compared
+    with soft returns, never with plain ones."""
     from agents import AGENTS
 
-    return agent in AGENTS and AGENTS[agent].cls.soft_value
+    return {a for a, base in zip(runs["agent"], runs["base_agent"]) if base in AGENTS and AGENTS[base].cls.soft_value}
 
 
-def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, band: str, figures: Path) -> str | None:
+def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agents: set[str], band: str,
+                          figures: Path) -> str | None:
     """Each critic against the return it is trained to predict, on the policy it evaluates (as in the
     TD3 paper's Figure 1): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
     stochastic policy (values.parquet), a plain critic's Q(s0, pi(s0)) against the discounted return
     of the deterministic policy (evals.parquet). Soft and plain values are on separate rows."""
     soft = values.groupby(RUN_KEYS + ["step"], as_index=False)[["q_initial", "soft_return"]].mean()
-    plain = scores[~scores["agent"].map(soft_critic)]
+    plain = scores[~scores["agent"].isin(soft_agents)]
     rows = [(d, target, label) for d, target, label in (
         (soft, "soft_return", "soft value from $s_0$"), (plain, "discounted_return", "discounted return from $s_0$"))
         if not d.empty]
@@ -490,6 +494,61 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, band: str,
     legend(fig, [lines, styles], len(lines))
     fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band: {band_name(band)})")
     return save(fig, figures, "overestimation")
+
+
+def sweeps(runs: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
+    """The sweeps a report holds: (base agent, key) -> {agent: value} for the variants of one base
+    that each set that one numeric key, where there are at least two of them."""
+    found: dict[tuple[str, str], dict[str, float]] = {}
+    for agent, base, overrides in runs[["agent", "base_agent", "overrides"]].drop_duplicates().itertuples(index=False):
+        settings = json.loads(overrides)
+        if len(settings) == 1:
+            (key, value), = settings.items()
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                found.setdefault((base, key), {})[agent] = float(value)
+    return {k: v for k, v in found.items() if len(v) > 1}
+
+
+LAST_EVALS = 3  # the sensitivity figure's second measure: the mean over each seed's last evaluations
+
+
+def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, float], key: str, band: str,
+                figures: Path) -> tuple[str, pd.DataFrame]:
+    """Final return (and the mean over the last LAST_EVALS evaluations) against the swept value, per
+    task; for an alpha sweep, learned-alpha `sac` as a horizontal band and its final alpha marked."""
+    d = scores[scores["agent"].isin(members)].assign(value=lambda x: x["agent"].map(members))
+    tasks = sorted(d["task"].unique())
+    fig, axes = panels(len(tasks))
+    rows = []
+    for ax, task in zip(axes[0], tasks):
+        t = d[d["task"] == task]
+        final = at_final(t)
+        recent = t[t.groupby(RUN_KEYS)["step"].rank(ascending=False, method="first") <= LAST_EVALS]
+        recent = recent.groupby(RUN_KEYS + ["value"], as_index=False)["return"].mean()
+        for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
+            c = curve(data.rename(columns={"step": "at", "value": "step"}), "return", band)
+            ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4, label=label)
+            ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
+            rows += [{"task": task, key: r.step, "measure": label, "n_seeds": r.n, "mean": r.mean, "lo": r.lo,
+                      "hi": r.hi} for r in c.itertuples()]
+        learned = scores[(scores["agent"] == "sac") & (scores["task"] == task)] if key == "alpha" else scores[:0]
+        if len(learned):
+            c = curve(at_final(learned).assign(step=0), "return", band).iloc[0]
+            ax.axhspan(c["lo"], c["hi"], color=color("sac"), alpha=0.15, lw=0)
+            ax.axhline(c["mean"], color=color("sac"), lw=1.5, label="learned α (sac), final")
+            ends = train[(train["agent"] == "sac") & (train["task"] == task)].dropna(subset=["alpha"])
+            if len(ends):
+                alpha = float(ends.loc[ends.groupby("seed")["step"].idxmax(), "alpha"].mean())
+                ax.axvline(alpha, color=color("sac"), ls=":", lw=1.5, label=f"where learned α ends ({alpha:.3g})")
+        if (d["value"] > 0).all():
+            ax.set_xscale("log")
+        ax.set_title(task)
+        ax.set_xlabel(key)
+        ax.set_ylabel("evaluation return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"Sensitivity to {key}\n(mean over seeds; band: {band_name(band)})")
+    return save(fig, figures, f"sensitivity_{key}"), pd.DataFrame(rows)
 
 
 # ---------------------------------------------------------------- markdown
@@ -612,25 +671,62 @@ def credits_section() -> list[str]:
             md_table(["label", "source", "licence"], rows), ""]
 
 
-def write_report(directory: Path, out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
+def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
+    """Runs and their rows (evals, train, values) from several results folders, as one.
+
+    The same run (agent, task, seed) in two folders is refused where their configurations differ,
+    with the difference, as `run` refuses it; where they agree, the first folder's copy is kept."""
+    from harness.scheduler import config_diff
+
+    seen: dict[tuple, tuple[Path, dict | None]] = {}
+    runs, rows = [], {kind: [] for kind in store.SCHEMAS}
+    for directory in directories:
+        folder_runs = read_runs(directory)
+        keep = []
+        for run in store.run_dirs(directory):
+            key = store.run_id(run)
+            try:
+                meta = store.read_config(run)
+            except UserError:
+                meta = None  # read_runs has said what is wrong with it
+            if key in seen:
+                first, first_meta = seen[key]
+                if (first_meta or {}).get("config_hash") != (meta or {}).get("config_hash"):
+                    diff = config_diff((first_meta or {}).get("config", {}), (meta or {}).get("config", {}))
+                    raise UserError(f"{first} and {run} are the same run with different configurations ({diff}); "
+                                    "report them apart")
+                warnings.warn(f"{run} is also in {first.parents[3]}: the first copy is used", stacklevel=2)
+                continue
+            seen[key] = (run, meta)
+            keep.append(key)
+        keep_index = pd.MultiIndex.from_tuples(keep, names=RUN_KEYS) if keep else None
+        runs.append(folder_runs[folder_runs.set_index(RUN_KEYS).index.isin(keep_index)] if keep else folder_runs[:0])
+        for kind in rows:
+            d = store.load(directory, kind)
+            rows[kind].append(d[d.set_index(RUN_KEYS).index.isin(keep_index)] if keep and len(d) else d[:0])
+    return (pd.concat(runs, ignore_index=True),
+            {kind: pd.concat(parts, ignore_index=True) for kind, parts in rows.items()})
+
+
+def write_report(directories: Path | list[Path], out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
                  reps: int = 2000) -> Path:
-    """Read a suite's results folder and write report.md, figures/ and tables/ under `out`."""
+    """Read one or more results folders and write report.md, figures/ and tables/ under `out`."""
     if band not in BANDS:
         raise UserError(f"--band must be one of {', '.join(BANDS)}, got {band!r}")
     if reps <= 0:
         raise UserError(f"--reps must be positive, got {reps}")
-    directory, out = Path(directory), Path(out)
-    runs = read_runs(directory)
-    evals = store.load(directory, "evals")
-    train = store.load(directory, "train")
-    values = store.load(directory, "values")
+    directories = [Path(d) for d in (directories if isinstance(directories, list) else [directories])]
+    out = Path(out)
+    runs, rows = merge(directories)
+    evals, train, values = rows["evals"], rows["train"], rows["values"]
     figures, tables = out / "figures", out / "tables"
     tables.mkdir(parents=True, exist_ok=True)
     written = {"runs": runs}
 
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    md = [f"# Report: {directory.resolve().name}", "",
-          f"Made from `{directory}` on {now}. Returns are evaluation returns of the deterministic policy; a seed's "
+    sources = ", ".join(f"`{d}`" for d in directories)
+    md = [f"# Report: {' + '.join(d.resolve().name for d in directories)}", "",
+          f"Made from {sources} on {now}. Returns are evaluation returns of the deterministic policy; a seed's "
           "score at a step is the mean over its evaluation episodes there. Steps are environment steps.", ""]
     md += runs_section(runs)
     if evals.empty:
@@ -663,9 +759,19 @@ def write_report(directory: Path, out: Path, band: str = "ci", per_seed: bool = 
             md += ["## SAC temperature and entropy", "", image(temperature, "alpha and entropy"), "",
                    "From training episodes. `sac` learns α toward the target entropy −dim(A); `sac-fixed` keeps α "
                    "fixed and is shown for contrast.", ""]
-        over = overestimation_figure(scores, values, band, figures)
+        soft_agents = soft_critics(runs)
+        for (base, key), members in sweeps(runs).items():
+            path, table = sensitivity(scores, train, members, key, band, figures)
+            written[f"sensitivity_{key}"] = table
+            md += [f"## Sensitivity to {key}", "", image(path, f"sensitivity to {key}"), "",
+                   f"`{base}` at {len(members)} values of {key} ({', '.join(f'{v:g}' for v in sorted(members.values()))}). "
+                   "Solid: the seeds' final evaluation; dashed: each seed's mean over its last "
+                   f"{LAST_EVALS} evaluations. Band: {band_name(band)}."
+                   + (" The horizontal band is learned-α `sac`'s final return, the dotted line the mean of its "
+                      "final α over seeds (train.parquet)." if key == "alpha" else ""), ""]
+        over = overestimation_figure(scores, values, soft_agents, band, figures)
         if over:
-            missing = sorted(a for a in scores["agent"].unique() if soft_critic(a) and a not in set(values["agent"]))
+            missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))
             md += ["## Q overestimation", "", image(over, "overestimation"), "",
                    "Each critic against the return it is trained to predict, measured by Monte Carlo on the policy it "
                    "evaluates. Top row (SAC, a soft critic): Q(s0, a0) at a sampled first action against the soft "

@@ -75,7 +75,9 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
                 elif state == "failed" or not retry_failed:
                     todo.append(seed)
             if todo:
-                groups.append(GroupSpec(suite.name, agent, task, todo, cfg, root, device))
+                groups.append(GroupSpec(suite.name, agent, task, todo, cfg, root, device,
+                                        suite.base(agent) if agent != suite.base(agent) else "",
+                                        suite.overrides(agent)))
     return Plan(groups, skipped)
 
 

@@ -119,8 +119,8 @@ def read_json(path: Path) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
-CONFIG_TYPES = {"suite": str, "agent": str, "task": str, "seed": int, "config": dict, "config_hash": str,
-                "starts": list, "group_seeds": list, "protocol": dict}
+CONFIG_TYPES = {"suite": str, "agent": str, "base_agent": str, "overrides": dict, "task": str, "seed": int,
+                "config": dict, "config_hash": str, "starts": list, "group_seeds": list, "protocol": dict}
 
 
 def read_config(run: Path) -> dict | None:

@@ -7,10 +7,18 @@
     [task.<task>]               # every agent on one task
     [agent.<agent>]             # one agent on every task
     [agent.<agent>.task.<task>] # one agent on one task
+    [variant.<name>]            # an agent of its own: base = "<agent>" plus overrides
+    [sweep.<name>]              # base = "<agent>" plus a list of values per key: one variant
+                                # per value, a grid where several keys are given
 
-Later layers win; `--steps` and `--set` on the command line win over all of them.
+A variant (and each member of a sweep) is one more agent of the suite: it runs with the suite's
+agents, `--agents` names it, and its results go under its name. A sweep member's name is its
+base and its values, e.g. `sac-fixed.alpha-0.01` (`.lr-0.001` added per further key). Layers,
+later winning: [settings], [task.*], the variant's overrides, [agent.*], [agent.*.task.*], then
+`--steps` and `--set` on the command line.
 """
 
+import itertools
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -24,7 +32,15 @@ from harness.errors import UserError, unknown
 SUITES_DIR = Path(__file__).resolve().parent.parent / "suites"
 MAX_SEEDS = 1000  # seeds of one run; each is a lane in memory
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
-TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agent"}
+TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agent", "variant", "sweep"}
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A registered agent with some of its keys set otherwise."""
+
+    base: str
+    overrides: dict
 
 
 @dataclass
@@ -38,19 +54,30 @@ class Suite:
     settings: dict = field(default_factory=dict)
     task_settings: dict = field(default_factory=dict)
     agent_settings: dict = field(default_factory=dict)
+    variants: dict[str, Variant] = field(default_factory=dict)
+    sweeps: dict[str, list[str]] = field(default_factory=dict)  # sweep name -> its members' names
+
+    def base(self, agent: str) -> str:
+        """The registered agent an agent of this suite is (itself, or a variant's base)."""
+        return self.variants[agent].base if agent in self.variants else agent
+
+    def overrides(self, agent: str) -> dict:
+        return dict(self.variants[agent].overrides) if agent in self.variants else {}
 
     def config(self, agent: str, task: str, overrides: dict | None = None) -> dict:
         """The resolved hyperparameters of one (agent, task) of this suite."""
         own = dict(self.agent_settings.get(agent, {}))
         own_tasks = own.pop("task", {})
+        kind = "sweep" if any(agent in members for members in self.sweeps.values()) else "variant"
         layers = [
             (f"{self.path.name} [settings]", self.settings),
             (f"{self.path.name} [task.{task}]", self.task_settings.get(task, {})),
+            (f"{self.path.name} [{kind}] {agent}", self.overrides(agent)),
             (f"{self.path.name} [agent.{agent}]", own),
             (f"{self.path.name} [agent.{agent}.task.{task}]", own_tasks.get(task, {})),
             ("the command line", overrides or {}),
         ]
-        return resolve(agent, layers)
+        return resolve(self.base(agent), layers)
 
 
 def available() -> list[str]:
@@ -73,6 +100,59 @@ def _table(value: object, where: str) -> dict:
     if not isinstance(value, dict):
         raise UserError(f"{where} must be a table")
     return value
+
+
+def value_name(value: object) -> str:
+    """A swept value as it reads in a folder name: 0.01, 1e-05, true, 256."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list[str]]]:
+    """The suite's [variant.*] and [sweep.*] tables, as variants by name and sweeps' member names."""
+    variants: dict[str, Variant] = {}
+
+    def add(name: str, base: object, overrides: dict, table: str) -> None:
+        if not isinstance(base, str):
+            raise UserError(f"{where} {table}: base must name an agent, e.g. base = \"sac-fixed\"")
+        if base not in AGENTS:
+            raise unknown(f"base agent in {where} {table}:", base, list(AGENTS))
+        if not NAME.fullmatch(name) or "=" in name:
+            raise UserError(f"{where} {table}: the name {name!r} must be letters, digits, '-', '_' or '.' "
+                            "(it names the results folder)")
+        if name in AGENTS or name in variants:
+            raise UserError(f"{where} {table}: {name!r} is already an agent of this suite")
+        variants[name] = Variant(base, overrides)
+
+    for name, table in _table(raw.get("variant", {}), f"{where} [variant]").items():
+        table = dict(_table(table, f"{where} [variant.{name}]"))
+        add(name, table.pop("base", None), table, f"[variant.{name}]")
+    sweeps = {}
+    for name, table in _table(raw.get("sweep", {}), f"{where} [sweep]").items():
+        table = dict(_table(table, f"{where} [sweep.{name}]"))
+        base = table.pop("base", None)
+        if not table:
+            raise UserError(f"{where} [sweep.{name}]: give at least one key with a list of values to sweep")
+        for key, values in table.items():
+            if not isinstance(values, list) or not values:
+                raise UserError(f"{where} [sweep.{name}]: {key} must be a non-empty list of values, got {values!r}")
+            if len(set(map(repr, values))) != len(values):
+                raise UserError(f"{where} [sweep.{name}]: {key} lists a value twice")
+        sweeps[name] = []
+        for combo in itertools.product(*([(k, v) for v in vs] for k, vs in table.items())):
+            member = f"{base}" + "".join(f".{k}-{value_name(v)}" for k, v in combo)
+            add(member, base, dict(combo), f"[sweep.{name}]")
+            sweeps[name].append(member)
+    return variants, sweeps
+
+
+def _agents(names: object, variants: dict[str, Variant], where: str) -> list[str]:
+    """The suite's `agents`, then every variant not named there: a defined variant always runs."""
+    listed = [] if names is None and variants else _names("agent", names, [*AGENTS, *variants], where)
+    return listed + [v for v in variants if v not in listed]
 
 
 def load(name_or_path: str) -> Suite:
@@ -102,8 +182,9 @@ def load(name_or_path: str) -> Suite:
     for task, table in task_settings.items():
         _names("task", [task], TASKS, f"{path.name} [task]")
         _table(table, f"{path.name} [task.{task}]")
+    variants, sweeps = _variants(raw, path.name)
     for agent, table in agent_settings.items():
-        _names("agent", [agent], list(AGENTS), f"{path.name} [agent]")
+        _names("agent", [agent], [*AGENTS, *variants], f"{path.name} [agent]")
         for task, inner in _table(_table(table, f"{path.name} [agent.{agent}]").get("task", {}),
                                   f"{path.name} [agent.{agent}.task]").items():
             _names("task", [task], TASKS, f"{path.name} [agent.{agent}.task]")
@@ -111,13 +192,15 @@ def load(name_or_path: str) -> Suite:
     suite = Suite(
         name=path.stem,
         path=path,
-        agents=_names("agent", raw.get("agents"), list(AGENTS), path.name),
+        agents=_agents(raw.get("agents"), variants, path.name),
         tasks=_names("task", raw.get("tasks"), TASKS, path.name),
         seeds=seeds,
         description=str(raw.get("description", "")),
         settings=_table(raw.get("settings", {}), f"{path.name} [settings]"),
         task_settings=task_settings,
         agent_settings=agent_settings,
+        variants=variants,
+        sweeps=sweeps,
     )
     for agent in suite.agents:
         for task in suite.tasks:

@@ -1,0 +1,160 @@
+"""Variants and sweeps in suites: each is one more agent, with its base and overrides on record."""
+
+import json
+import sys
+
+import pandas as pd
+import pytest
+
+from harness import cli, store, suite
+from harness.errors import UserError
+
+SWEEP = '''
+agents = ["sac"]
+tasks = ["cartpole-swingup"]
+[variant.sac-slow]
+base = "sac"
+lr = 1e-4
+[sweep.alpha]
+base = "sac-fixed"
+alpha = [0.01, 0.1]
+[sweep.grid]
+base = "td3"
+tau = [0.01, 0.02]
+policy_delay = [1, 3]
+'''
+
+
+def write(tmp_path, text: str, name: str = "study.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def test_variants_and_sweeps_are_agents_with_readable_names(tmp_path):
+    s = suite.load(write(tmp_path, SWEEP))
+    assert s.agents == ["sac", "sac-slow", "sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1",
+                        "td3.tau-0.01.policy_delay-1", "td3.tau-0.01.policy_delay-3",
+                        "td3.tau-0.02.policy_delay-1", "td3.tau-0.02.policy_delay-3"]
+    assert s.sweeps["alpha"] == ["sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1"]
+    cfg = s.config("sac-fixed.alpha-0.01", "cartpole-swingup")
+    assert (cfg["alpha"], cfg["learn_alpha"]) == (0.01, False)  # sac-fixed's own default kept
+    assert s.config("sac-slow", "cartpole-swingup")["lr"] == 1e-4
+    assert s.config("td3.tau-0.02.policy_delay-3", "cartpole-swingup")["policy_delay"] == 3
+    assert s.config("sac-fixed.alpha-0.1", "cartpole-swingup", {"alpha": 0.5})["alpha"] == 0.5  # --set wins
+    assert s.base("sac-fixed.alpha-0.1") == "sac-fixed" and s.base("sac") == "sac"
+    for name in s.agents:
+        assert store.RUN_PARTS.fullmatch(f"agent={name}/task=cartpole-swingup/seed=0")
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[variant.x]\nbase = "sac"\nlrr = 1\n', "did you mean lr"),
+    ('[variant.x]\nbase = "sac"\ngamma = 2\n', r"gamma must be in \[0, 1\)"),
+    ('[variant.x]\nlr = 1\n', "base must name an agent"),
+    ('[variant.x]\nbase = "sacc"\n', "did you mean sac"),
+    ('[variant.sac]\nbase = "td3"\n', "'sac' is already an agent"),
+    ('[variant."a/b"]\nbase = "sac"\n', "must be letters, digits"),
+    ('[sweep.a]\nbase = "sac-fixed"\nalpha = []\n', "alpha must be a non-empty list"),
+    ('[sweep.a]\nbase = "sac-fixed"\nalpha = 0.1\n', "alpha must be a non-empty list"),
+    ('[sweep.a]\nbase = "sac-fixed"\n', "at least one key"),
+    ('[sweep.a]\nbase = "sac-fixed"\nalpha = [0.1, 0.1]\n', "lists a value twice"),
+    ('[sweep.a]\nbase = "sac-fixed"\nalpha = [0.1, -1.0]\n', r"alpha must be in \(0, 10000\], got -1.0"),
+    ('[sweep.a]\nbase = "sac-fixed"\nalphaa = [0.1]\n', "did you mean alpha"),
+])
+def test_bad_variants_and_sweeps_are_one_line_errors(tmp_path, text, message):
+    with pytest.raises(UserError, match=message) as e:
+        suite.load(write(tmp_path, 'tasks = ["cartpole-swingup"]\n' + text))
+    assert "\n" not in str(e.value)
+
+
+def main(monkeypatch, *args: str) -> int:
+    monkeypatch.setattr(sys, "argv", ["harness", *args])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main()
+    return exit_.value.code
+
+
+def test_a_sweep_trains_records_and_reports_as_agents(tmp_path, monkeypatch, capsys):
+    path = write(tmp_path, 'tasks = ["cartpole-swingup"]\n[sweep.alpha]\nbase = "sac-fixed"\nalpha = [0.01, 0.1]\n')
+    out = tmp_path / "results"
+    args = ["run", "--suite", path, "--seeds", "1", "--steps", "200", "--out", str(out), "--workers", "1",
+            "--set", "eval_every=100", "--set", "init_steps=100", "--set", "episode_steps=50", "--set", "hidden=16",
+            "--set", "batch_size=16", "--set", "eval_episodes=1", "--set", "value_episodes=1"]
+    assert main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.1") == 0
+    run = store.run_dir(out, "study", "sac-fixed.alpha-0.1", "cartpole-swingup", 0)
+    meta = json.loads((run / "config.json").read_text())
+    assert (meta["agent"], meta["base_agent"], meta["overrides"]) == ("sac-fixed.alpha-0.1", "sac-fixed", {"alpha": 0.1})
+    assert meta["config"]["alpha"] == 0.1
+    assert len(pd.read_parquet(run / "values.parquet")) == 3  # a SAC variant's critic is soft, measured as such
+    assert main(monkeypatch, "record", str(out / "study"), "--agent", "sac-fixed.alpha-0.1",
+                "--task", "cartpole-swingup") == 0
+    assert (run / "rollouts" / "step_200.rrd").exists()
+    from harness import report
+    runs = report.read_runs(out / "study")
+    assert list(runs["agent"]) == ["sac-fixed.alpha-0.1"] and list(runs["base_agent"]) == ["sac-fixed"]
+    capsys.readouterr()
+    assert main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.3") == 2
+    assert "unknown agent 'sac-fixed.alpha-0.3'; did you mean sac-fixed.alpha-0.1" in capsys.readouterr().err
+
+
+def test_the_alpha_study_spans_two_decades_around_where_learned_alpha_ends():
+    s = suite.load("alpha")
+    alphas = sorted(s.config(a, "walker-run")["alpha"] for a in s.sweeps["alpha"])
+    assert len(alphas) >= 5 and alphas[0] <= 0.003 / 3 and alphas[-1] >= 0.014 * 10
+    assert "sac" in s.agents and all(s.base(a) == "sac-fixed" for a in s.sweeps["alpha"])
+
+
+def test_list_shows_each_suites_variants(monkeypatch, capsys):
+    assert main(monkeypatch, "list") == 0
+    assert "sac-fixed.alpha-0.001: sac-fixed with alpha = 0.001" in capsys.readouterr().out
+
+
+TINY = {"steps": 200, "eval_every": 100, "eval_episodes": 1, "episode_steps": 50, "init_steps": 100,
+        "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 0}
+
+
+@pytest.fixture(scope="module")
+def two_folders(tmp_path_factory):
+    """An alpha sweep of sac-fixed in one results folder, learned-alpha sac in another."""
+    from harness.loop import GroupSpec, train_group
+
+    root = tmp_path_factory.mktemp("study")
+    path = write(root, 'tasks = ["cartpole-swingup"]\nagents = ["sac"]\n'
+                       '[sweep.alpha]\nbase = "sac-fixed"\nalpha = [0.01, 0.1, 1.0]\n')
+    s = suite.load(path)
+    for agent in s.agents:
+        out = root / ("learned" if agent == "sac" else "sweep")
+        train_group(GroupSpec("study", agent, "cartpole-swingup", [0, 1], s.config(agent, "cartpole-swingup", TINY),
+                              out, base=s.base(agent) if agent != "sac" else "", overrides=s.overrides(agent)),
+                    lambda p: None)
+    return root
+
+
+def test_one_report_over_two_folders_with_a_sensitivity_figure(two_folders, tmp_path):
+    from harness import report
+
+    out = tmp_path / "report"
+    report.write_report([two_folders / "sweep" / "study", two_folders / "learned" / "study"], out, reps=50)
+    text = (out / "report.md").read_text()
+    assert "## Sensitivity to alpha" in text and "`sac-fixed` at 3 values of alpha (0.01, 0.1, 1)" in text
+    assert (out / "figures" / "sensitivity_alpha.png").stat().st_size > 5_000
+    table = pd.read_csv(out / "tables" / "sensitivity_alpha.csv")
+    assert sorted(table["alpha"].unique()) == [0.01, 0.1, 1.0] and set(table["n_seeds"]) == {2}
+    runs = pd.read_csv(out / "tables" / "runs.csv")
+    assert sorted(runs["agent"].unique()) == ["sac", "sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-1"]
+
+
+def test_the_same_run_with_another_configuration_in_two_folders_is_refused(two_folders, tmp_path):
+    import shutil
+
+    from harness import report
+
+    other = tmp_path / "other" / "study"
+    shutil.copytree(two_folders / "learned" / "study", other)
+    for seed in (0, 1):
+        path = store.run_dir(tmp_path / "other", "study", "sac", "cartpole-swingup", seed) / "config.json"
+        meta = json.loads(path.read_text())
+        meta["config"]["lr"], meta["config_hash"] = 0.001, "changed"
+        path.write_text(json.dumps(meta))
+    with pytest.raises(UserError, match=r"same run with different configurations \(lr: 0.0003 -> 0.001\)"):
+        report.write_report([two_folders / "learned" / "study", other], tmp_path / "r", reps=20)
