@@ -772,13 +772,15 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         over = overestimation_figure(scores, values, soft_agents, band, figures)
         if over:
             missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))
+            soft_text = ("Soft critics (SAC; the top row): Q(s0, a0) at a sampled first action against the soft "
+                         "return Σ γ^t r_t − α Σ_{t≥1} γ^t log π(a_t|s_t) of the stochastic policy, from the extra "
+                         "episodes each evaluation plays (`value_episodes`). ") if not values.empty else ""
+            plain_text = ("Plain critics (TD3, DDPG): Q(s0, π(s0)) against the discounted return of the deterministic "
+                          "evaluation episodes. ") if not scores[~scores["agent"].isin(soft_agents)].empty else ""
             md += ["## Q overestimation", "", image(over, "overestimation"), "",
                    "Each critic against the return it is trained to predict, measured by Monte Carlo on the policy it "
-                   "evaluates. Top row (SAC, a soft critic): Q(s0, a0) at a sampled first action against the soft "
-                   "return Σ γ^t r_t − α Σ_{t≥1} γ^t log π(a_t|s_t) of the stochastic policy, from extra "
-                   "episodes each evaluation plays (`value_episodes`). Other row (TD3, DDPG): Q(s0, π(s0)) against "
-                   "the discounted return of the deterministic evaluation episodes. Solid above dashed means the "
-                   f"critic overestimates. Band: {band_name(band)}.", ""]
+                   f"evaluates. {soft_text}{plain_text}Solid above dashed means the critic overestimates. "
+                   f"Band: {band_name(band)}.", ""]
             if missing:
                 md += [f"No soft-return measurements for {', '.join(missing)} (results made before `values.parquet`): "
                        "their soft critics are not compared with a plain return.", ""]
