@@ -2,22 +2,20 @@
 right are refused before anything trains, and broken files are named in one line, never a
 traceback. Grouped by class, as the red-team pass that found them."""
 
-import hashlib
 import json
 import multiprocessing as mp
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import pandas as pd
 import pytest
-import torch
 
 from conftest import harness_cmd
-from harness import checkpoint, cli, lock, runstate, scheduler, store, suite
+from harness import checkpoint, cli, lock, runstate, store, suite
 from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
 TASK = "cartpole-swingup"
@@ -51,8 +49,6 @@ def trained(tmp_path_factory):
 
 
 def copy_of(trained, tmp_path):
-    import shutil
-
     shutil.copytree(trained, tmp_path / "results")
     return tmp_path / "results"
 
@@ -76,7 +72,6 @@ def test_a_run_folder_linked_outside_is_refused_and_nothing_outside_changes(trai
                                                                           capsys, force):
     root, target = copy_of(trained, tmp_path), outside(tmp_path)
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
-    import shutil
     shutil.rmtree(run)
     run.symlink_to(target, target_is_directory=True)
     assert main(monkeypatch, *RUN, "--out", str(root), *(["--force"] if force else [])) == 2
@@ -101,7 +96,6 @@ def test_linked_logs_rollouts_policies_or_checkpoints_are_refused(trained, tmp_p
     root, target = copy_of(trained, tmp_path), outside(tmp_path)
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
     where = {"logs": root / "smoke" / "logs", "checkpoints": root / "smoke" / "checkpoints"}.get(link, run / link)
-    import shutil
     shutil.rmtree(where, ignore_errors=True)
     where.symlink_to(target, target_is_directory=True)
     for args in (RUN + ["--out", str(root), "--force"], ["status", str(root / "smoke")],
@@ -160,7 +154,6 @@ def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
 def test_a_truncated_parquet_is_left_out_of_the_report_with_a_warning(trained, tmp_path):
     root = copy_of(trained, tmp_path)
     second = store.run_dir(root, "smoke", "sac", TASK, 1)
-    import shutil
     shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
     evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
     store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
