@@ -164,7 +164,7 @@ def measure_soft_values(agent, envs: list[Env], episodes: int, gamma: float, cas
             r, lp = np.asarray(rewards[k]), np.asarray(log_probs[k])
             out[k, ep, 1] = soft_return(r, lp, float(alpha[k]), gamma)
             out[k, ep, 2] = r.sum()
-            out[k, ep, 3] = (gamma ** np.arange(len(r))) @ r
+            out[k, ep, 3] = soft_return(r, lp, 0.0, gamma)  # at alpha 0: the plain discounted return
             out[k, ep, 4] = alpha[k]
     return out
 

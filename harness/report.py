@@ -84,6 +84,7 @@ def read_runs(directory: Path) -> pd.DataFrame:
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
                      "device": meta.get("device", ""), "base_agent": meta.get("base_agent", agent),
+                     "config_hash": meta.get("config_hash"),
                      "overrides": json.dumps(meta.get("overrides", {}), sort_keys=True),
                      # Runs written before config.json kept `group_seeds` count as one group per cell.
                      "group": ",".join(map(str, meta.get("group_seeds", []))),
@@ -678,32 +679,30 @@ def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame
     with the difference, as `run` refuses it; where they agree, the first folder's copy is kept."""
     from harness.scheduler import config_diff
 
-    seen: dict[tuple, tuple[Path, dict | None]] = {}
+    seen: dict[tuple, tuple[Path, str | None]] = {}  # run id -> (the folder it was first in, its hash)
     runs, rows = [], {kind: [] for kind in store.SCHEMAS}
     for directory in directories:
-        folder_runs = read_runs(directory)
-        keep = []
-        for run in store.run_dirs(directory):
-            key = store.run_id(run)
-            try:
-                meta = store.read_config(run)
-            except UserError:
-                meta = None  # read_runs has said what is wrong with it
-            if key in seen:
-                first, first_meta = seen[key]
-                if (first_meta or {}).get("config_hash") != (meta or {}).get("config_hash"):
-                    diff = config_diff((first_meta or {}).get("config", {}), (meta or {}).get("config", {}))
-                    raise UserError(f"{first} and {run} are the same run with different configurations ({diff}); "
-                                    "report them apart")
-                warnings.warn(f"{run} is also in {first.parents[3]}: the first copy is used", stacklevel=2)
+        folder = read_runs(directory)
+        fresh = []
+        for agent, task, seed, config_hash in folder[[*RUN_KEYS, "config_hash"]].itertuples(index=False):
+            key = (agent, task, seed)
+            fresh.append(key not in seen)
+            if key not in seen:
+                seen[key] = (directory, config_hash)
                 continue
-            seen[key] = (run, meta)
-            keep.append(key)
-        keep_index = pd.MultiIndex.from_tuples(keep, names=RUN_KEYS) if keep else None
-        runs.append(folder_runs[folder_runs.set_index(RUN_KEYS).index.isin(keep_index)] if keep else folder_runs[:0])
+            first, first_hash = seen[key]
+            first_run, run = (Path(d) / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}" for d in (first, directory))
+            if first_hash != config_hash:
+                diff = config_diff(*((store.read_config(r) or {}).get("config", {}) for r in (first_run, run)))
+                raise UserError(f"{first_run} and {run} are the same run with different configurations ({diff}); "
+                                "report them apart")
+            warnings.warn(f"{run} is also in {first}: the first copy is used", stacklevel=2)
+        kept = folder[fresh]
+        ids = kept.set_index(RUN_KEYS).index
+        runs.append(kept)
         for kind in rows:
             d = store.load(directory, kind)
-            rows[kind].append(d[d.set_index(RUN_KEYS).index.isin(keep_index)] if keep and len(d) else d[:0])
+            rows[kind].append(d[d.set_index(RUN_KEYS).index.isin(ids)])
     return (pd.concat(runs, ignore_index=True),
             {kind: pd.concat(parts, ignore_index=True) for kind, parts in rows.items()})
 

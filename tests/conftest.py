@@ -12,6 +12,16 @@ def harness_cmd(*args: str) -> list[str]:
     return [sys.executable, "-c", "from harness.cli import main; main()", *args]
 
 
+def cli_main(monkeypatch, *args: str) -> int:
+    """`harness ARGS` in this process (fast: no torch import per call); returns its exit code."""
+    from harness import cli
+
+    monkeypatch.setattr(sys, "argv", ["harness", *args])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main()
+    return exit_.value.code
+
+
 @pytest.fixture(autouse=True)
 def one_thread():
     torch.set_num_threads(1)

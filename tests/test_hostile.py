@@ -9,25 +9,17 @@ import resource
 import shutil
 import signal
 import subprocess
-import sys
 
 import pandas as pd
 import pytest
 
-from conftest import harness_cmd
-from harness import checkpoint, cli, lock, runstate, store, suite
+from conftest import cli_main, harness_cmd
+from harness import checkpoint, lock, runstate, store, suite
 from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
         "batch_size": 16, "hidden": 16, "record": False}
-
-
-def main(monkeypatch, *args: str) -> int:
-    monkeypatch.setattr(sys, "argv", ["harness", *args])
-    with pytest.raises(SystemExit) as exit_:
-        cli.main()
-    return exit_.value.code
 
 
 def one_line_error(capsys, *expected: str) -> str:
@@ -74,7 +66,7 @@ def test_a_run_folder_linked_outside_is_refused_and_nothing_outside_changes(trai
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
     shutil.rmtree(run)
     run.symlink_to(target, target_is_directory=True)
-    assert main(monkeypatch, *RUN, "--out", str(root), *(["--force"] if force else [])) == 2
+    assert cli_main(monkeypatch, *RUN, "--out", str(root), *(["--force"] if force else [])) == 2
     one_line_error(capsys, "is a symlink to", "outside")
     assert sorted(p.name for p in target.iterdir()) == ["precious.txt"]
 
@@ -86,7 +78,7 @@ def test_export_never_copies_a_linked_file(trained, tmp_path, monkeypatch, capsy
     (run / name).unlink()
     (run / name).symlink_to(target / "precious.txt")
     dest = tmp_path / "export"
-    assert main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 2
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 2
     one_line_error(capsys, name, "outside")
     assert not dest.exists()
 
@@ -100,7 +92,7 @@ def test_linked_logs_rollouts_policies_or_checkpoints_are_refused(trained, tmp_p
     where.symlink_to(target, target_is_directory=True)
     for args in (RUN + ["--out", str(root), "--force"], ["status", str(root / "smoke")],
                  ["report", str(root / "smoke"), "--out", str(tmp_path / "r")]):
-        assert main(monkeypatch, *args) == 2
+        assert cli_main(monkeypatch, *args) == 2
         one_line_error(capsys, "outside")
     assert sorted(p.name for p in target.iterdir()) == ["precious.txt"]
 
@@ -109,13 +101,13 @@ def test_a_link_that_stays_inside_the_folder_is_fine(trained, tmp_path, monkeypa
     root = copy_of(trained, tmp_path)
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
     (run / "notes").symlink_to(run / "config.json")
-    assert main(monkeypatch, "status", str(root / "smoke")) == 0
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
 
 
 def test_a_suite_file_cannot_name_a_folder_above_out(tmp_path, monkeypatch, capsys):
     path = tmp_path / "...toml"  # its stem is '..'
     path.write_text('agents = ["sac"]\ntasks = ["cartpole-swingup"]\n')
-    assert main(monkeypatch, "run", "--suite", str(path), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    assert cli_main(monkeypatch, "run", "--suite", str(path), "--out", str(tmp_path / "out"), "--dry-run") == 2
     one_line_error(capsys, "file name is its results folder's name")
     assert not (tmp_path / "out").exists()
 
@@ -137,14 +129,14 @@ def test_a_suite_file_cannot_name_a_folder_above_out(tmp_path, monkeypatch, caps
     (["--tasks", "cartpole-swingup,cartpole-swingup"], "--tasks names cartpole-swingup more than once"),
 ])
 def test_impossible_values_exit_2_and_write_nothing(tmp_path, monkeypatch, capsys, args, message):
-    assert main(monkeypatch, "run", "--suite", "smoke", "--out", str(tmp_path / "out"), *args) == 2
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--out", str(tmp_path / "out"), *args) == 2
     one_line_error(capsys, message)
     assert not (tmp_path / "out").exists()
 
 
 def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert main(monkeypatch, "run", "--suite", "smoke", "--out", "") == 2
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--out", "") == 2
     one_line_error(capsys, "--out is empty")
     assert not any(tmp_path.iterdir())
 
@@ -178,7 +170,7 @@ def test_a_malformed_status_reads_as_unknown_with_what_is_wrong(trained, tmp_pat
     (run / "status.json").write_text(content)
     assert runstate.read(run) == {"state": "unknown", "step": 0, "reason": runstate.read(run)["reason"]}
     assert reason in runstate.read(run)["reason"]
-    assert main(monkeypatch, "status", str(root / "smoke")) == 0
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
     assert "unknown" in capsys.readouterr().out
 
 
@@ -203,11 +195,11 @@ def test_a_malformed_config_is_one_line_for_run_and_record(trained, tmp_path, mo
     root = copy_of(trained, tmp_path)
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
     (run / "config.json").write_text(content)
-    assert main(monkeypatch, *RUN, "--out", str(root)) == 2
+    assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 2
     one_line_error(capsys, "config.json", message, "--force")
-    assert main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
     one_line_error(capsys, "config.json", message)
-    assert main(monkeypatch, "status", str(root / "smoke")) == 0
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
     with pytest.warns(UserWarning, match="shown without its configuration"):
         from harness import report
         assert list(report.read_runs(root / "smoke")["state"]) == ["done"]
@@ -219,7 +211,7 @@ def test_a_policy_that_does_not_fit_its_config_is_one_line(trained, tmp_path, mo
     meta = json.loads((run / "config.json").read_text())
     meta["config"]["hidden"] = 64
     (run / "config.json").write_text(json.dumps(meta))
-    assert main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
     one_line_error(capsys, "does not fit", "config.json")
 
 
@@ -227,12 +219,12 @@ def test_export_leaves_out_a_done_run_without_its_files_and_refuses_a_file(train
     root = copy_of(trained, tmp_path)
     (store.run_dir(root, "smoke", "sac", TASK, 0) / "train.parquet").unlink()
     dest = tmp_path / "export"
-    assert main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
     captured = capsys.readouterr()
     assert "harness: warning:" in captured.err and "has no train.parquet; left out" in captured.err
     assert "copied 0 done runs" in captured.out
     (tmp_path / "afile").write_text("x")
-    assert main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "afile")) == 2
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "afile")) == 2
     one_line_error(capsys, "is a file")
 
 
@@ -313,6 +305,6 @@ def test_a_leftover_checkpoint_of_a_done_group_is_removed_by_the_next_run(traine
     torn = store.checkpoint_dir(root, "smoke", "sac", TASK, [0]).with_name("sac_cartpole-swingup_seeds=0.prev")
     torn.mkdir(parents=True)
     (torn / "state.pt").write_bytes(b"torn")
-    assert main(monkeypatch, *RUN, "--out", str(root)) == 0
+    assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 0
     assert "left behind by a group whose runs are done" in capsys.readouterr().out
     assert not torn.exists()

@@ -17,7 +17,8 @@ from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
 from agents import AGENTS
-from harness import cli, config, policy, record
+from conftest import cli_main
+from harness import config, policy, record
 from harness.env import Env
 from harness.seeding import agent_streams
 
@@ -259,10 +260,7 @@ def test_cli_3d_only_without_opengl(suite_dir, tmp_path):
 
 
 def main(monkeypatch, *args: str) -> int:
-    monkeypatch.setattr(sys, "argv", ["harness", "record", *args])
-    with pytest.raises(SystemExit) as exit_:
-        cli.main()
-    return exit_.value.code
+    return cli_main(monkeypatch, "record", *args)
 
 
 def test_cli_compare_from_the_same_initial_state(suite_dir, tmp_path, monkeypatch):

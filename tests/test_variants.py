@@ -1,12 +1,12 @@
 """Variants and sweeps in suites: each is one more agent, with its base and overrides on record."""
 
 import json
-import sys
 
 import pandas as pd
 import pytest
 
-from harness import cli, store, suite
+from conftest import cli_main
+from harness import store, suite
 from harness.errors import UserError
 
 SWEEP = '''
@@ -67,33 +67,26 @@ def test_bad_variants_and_sweeps_are_one_line_errors(tmp_path, text, message):
     assert "\n" not in str(e.value)
 
 
-def main(monkeypatch, *args: str) -> int:
-    monkeypatch.setattr(sys, "argv", ["harness", *args])
-    with pytest.raises(SystemExit) as exit_:
-        cli.main()
-    return exit_.value.code
-
-
 def test_a_sweep_trains_records_and_reports_as_agents(tmp_path, monkeypatch, capsys):
     path = write(tmp_path, 'tasks = ["cartpole-swingup"]\n[sweep.alpha]\nbase = "sac-fixed"\nalpha = [0.01, 0.1]\n')
     out = tmp_path / "results"
     args = ["run", "--suite", path, "--seeds", "1", "--steps", "200", "--out", str(out), "--workers", "1",
             "--set", "eval_every=100", "--set", "init_steps=100", "--set", "episode_steps=50", "--set", "hidden=16",
             "--set", "batch_size=16", "--set", "eval_episodes=1", "--set", "value_episodes=1"]
-    assert main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.1") == 0
+    assert cli_main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.1") == 0
     run = store.run_dir(out, "study", "sac-fixed.alpha-0.1", "cartpole-swingup", 0)
     meta = json.loads((run / "config.json").read_text())
     assert (meta["agent"], meta["base_agent"], meta["overrides"]) == ("sac-fixed.alpha-0.1", "sac-fixed", {"alpha": 0.1})
     assert meta["config"]["alpha"] == 0.1
     assert len(pd.read_parquet(run / "values.parquet")) == 3  # a SAC variant's critic is soft, measured as such
-    assert main(monkeypatch, "record", str(out / "study"), "--agent", "sac-fixed.alpha-0.1",
+    assert cli_main(monkeypatch, "record", str(out / "study"), "--agent", "sac-fixed.alpha-0.1",
                 "--task", "cartpole-swingup") == 0
     assert (run / "rollouts" / "step_200.rrd").exists()
     from harness import report
     runs = report.read_runs(out / "study")
     assert list(runs["agent"]) == ["sac-fixed.alpha-0.1"] and list(runs["base_agent"]) == ["sac-fixed"]
     capsys.readouterr()
-    assert main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.3") == 2
+    assert cli_main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.3") == 2
     assert "unknown agent 'sac-fixed.alpha-0.3'; did you mean sac-fixed.alpha-0.1" in capsys.readouterr().err
 
 
@@ -105,7 +98,7 @@ def test_the_alpha_study_spans_two_decades_around_where_learned_alpha_ends():
 
 
 def test_list_shows_each_suites_variants(monkeypatch, capsys):
-    assert main(monkeypatch, "list") == 0
+    assert cli_main(monkeypatch, "list") == 0
     assert "sac-fixed.alpha-0.001: sac-fixed with alpha = 0.001" in capsys.readouterr().out
 
 
