@@ -278,30 +278,40 @@ def export(
 
 @app.command()
 def bench(
-    task: Annotated[str, typer.Option(help="the task both sides train on")] = "cartpole-swingup",
+    task: Annotated[str, typer.Option(help="the task every side trains on")] = "cartpole-swingup",
     steps: Annotated[int, typer.Option(help="timed environment steps per measurement (whole episodes)")] = 2000,
-    seeds: Annotated[int, typer.Option(help="seeds in the batched group")] = 5,
+    seeds: Annotated[str, typer.Option(help="seeds per group of ours, comma-separated: 1,2,5,10,20 shows cost growth")] = "1,5",
+    precision: Annotated[str, typer.Option(help="our precisions, comma-separated")] = "fp32,bf16",
     rounds: Annotated[int, typer.Option(help="how many times to alternate the measurements")] = 1,
 ) -> None:
-    """Environment steps/s of our SAC (1 seed, and an S-seed group) against Stable-Baselines3's SAC."""
+    """Environment steps/s of our SAC groups against Stable-Baselines3's and SBX's SAC, one core each."""
     from harness import bench as b
     from harness.env import split_task
 
     split_task(task)
-    if seeds <= 0 or rounds <= 0:
+    try:
+        sizes = [int(x) for x in seeds.split(",")]
+    except ValueError:
+        raise UserError(f"--seeds must be comma-separated group sizes, e.g. 1,5, got {seeds!r}") from None
+    precisions = [p.strip() for p in precision.split(",")]
+    if bad := [p for p in precisions if p not in ("fp32", "bf16")]:
+        raise UserError(f"--precision takes fp32 and/or bf16, got {', '.join(bad)}")
+    if min(sizes) <= 0 or rounds <= 0:
         raise UserError("--seeds and --rounds must be positive")
 
     def show(name: str, row: dict) -> None:
         extra = f"  update {row['update_ms']:.1f} ms, loop overhead {row['overhead']:.0%}" if "update_ms" in row else ""
         console.print(f"{name}: {row['steps_per_s']:.0f} env steps/s{extra}")
 
-    summary = b.run(task, steps, seeds, rounds, show)
-    table = Table(title=f"SAC on {task}, 2x256, batch 256, 1 update per step, 1 thread")
-    for col in ("", "env steps/s (sum over seeds)", "× SB3", "ms per update", "loop overhead"):
+    summary = b.run(task, steps, sizes, precisions, rounds, show)
+    table = Table(title=f"SAC on {task}, 2x256, batch 256, 1 update per step, every side on one core, "
+                        f"{rounds} round{'s' if rounds > 1 else ''}")
+    for col in ("", "env steps/s (sum over seeds)", "× SB3", "× SBX", "ms per update", "per seed", "loop overhead"):
         table.add_column(col)
     for row in summary:
-        table.add_row(row["name"], f"{row['steps_per_s']:.0f}", f"{row['ratio']:.2f}",
+        table.add_row(row["name"], f"{row['steps_per_s']:.0f}", f"{row['x_sb3']:.2f}", f"{row['x_sbx']:.2f}",
                       f"{row['update_ms']:.1f}" if "update_ms" in row else "-",
+                      f"{row['update_ms'] / row['seeds']:.2f}" if "update_ms" in row else "-",
                       f"{row['overhead']:.0%}" if "overhead" in row else "-")
     console.print(table)
 

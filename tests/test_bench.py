@@ -5,6 +5,8 @@ with `pytest tests/test_bench.py --benchmark-enable` and compare within a group 
 1 vs 5 seeds, fp32 vs bf16), never against an absolute time.
 """
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -56,7 +58,33 @@ def test_bench_measures_our_loop(tmp_path):
     assert 0.0 < row["overhead"] < 1.0
 
 
-def test_bench_measures_stable_baselines3():
-    pytest.importorskip("stable_baselines3")
+@pytest.mark.parametrize("name", ["sb3", "sbx"])
+def test_bench_measures_peer(name):
+    pytest.importorskip({"sb3": "stable_baselines3", "sbx": "sbx"}[name])
     pytest.importorskip("shimmy")
-    assert bench.sb3("cartpole-swingup", 1000) > 0
+    assert bench.peer(name, "cartpole-swingup", 1000)["steps_per_s"] > 0
+
+
+def test_measurements_run_pinned_to_one_core():
+    core = max(os.sched_getaffinity(0))
+    assert bench.measure(core, os.sched_getaffinity, 0) == {core}
+
+
+def test_bench_ratios_are_against_each_peer_measured_in_the_same_run(monkeypatch):
+    speeds = {"sb3": [80.0, 100.0], "sbx": [150.0, 170.0]}
+    calls = []
+
+    def fake(core, fn, *args):
+        calls.append(fn)
+        if fn is bench.peer:
+            return {"steps_per_s": speeds[args[0]][sum(f is bench.peer for f in calls[:-1]) // 2]}
+        task, seeds, steps, precision = args
+        return {"steps_per_s": 90.0 * seeds * (2 if precision == "bf16" else 1), "update_ms": 1.0, "overhead": 0.1}
+
+    monkeypatch.setattr(bench, "measure", fake)
+    rows = {r["name"]: r for r in bench.run("cartpole-swingup", 1000, [1, 5], ["fp32", "bf16"], 2, lambda *_: None)}
+    assert len(calls) == 2 * (2 + 4)  # two rounds, each: both peers, then 2 sizes x 2 precisions
+    group = rows["harness sac, 5 seeds, bf16"]
+    assert group["steps_per_s"] == 900.0 and group["seeds"] == 5
+    assert group["x_sb3"] == pytest.approx(900.0 / 90.0) and group["x_sbx"] == pytest.approx(900.0 / 160.0)
+    assert rows[bench.PEER_NAMES["sbx"]]["x_sbx"] == 1.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents import ddpg, sac, td3
+from agents import ddpg, nets, sac, td3
 from agents.nets import LaneLinear, LaneOutput, TwinQ, lane_randn, polyak
 from harness.loop import autocast
 from harness.seeding import agent_streams
@@ -205,24 +205,42 @@ def test_evaluation_actions_are_noise_free(module, cls):
 
 
 @pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
-def test_bf16_actor_step_sees_the_critic_after_its_step(module, cls):
-    # Reference: autocast with its weight cache cleared after every optimizer step, so each
-    # forward after a step casts the new weights. The harness's bf16 context must match it; the
-    # default cache would hand the actor's loss the critic's pre-step bf16 weights.
+def test_bf16_fast_paths_give_the_bits_of_plain_autocast(module, cls, monkeypatch):
+    # Reference: plain autocast, which casts the current fp32 weights in every forward, and
+    # torch's own ReLU. The harness keeps one bf16 copy per weight change (`LaneLinear.lowp`),
+    # so a stale copy -- the critic from before its step in the actor's loss, the weights from
+    # before the last Adam step (fused Adam does not bump version counters) -- would show here.
     cfg = {**small(module.DEFAULTS), "precision": "bf16"}
-    agent = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
-    reference = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
-    for opt in (reference.critic_opt, reference.actor_opt):
-        step = opt.step
-        opt.step = lambda step=step: (step(), torch.clear_autocast_cache())
-    for k in range(2):  # TD3's actor steps on the second update
-        b = batch(2, 32, 5, 2, seed=k)
-        with autocast(cfg, CPU):
-            agent.update(b)
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            reference.update(b)
-    for p, q in zip(agent.actor.parameters(), reference.actor.parameters()):
+    batches = [batch(2, 32, 5, 2, seed=k) for k in range(4)]  # TD3's actor steps every second update
+
+    def train() -> list[torch.Tensor]:
+        agent = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
+        for b in batches:
+            with autocast(cfg, CPU):
+                agent.update(b)
+        return [p.detach().clone() for part in agent.parts().values() if isinstance(part, torch.nn.Module)
+                for p in part.parameters()]
+
+    fast = train()
+    monkeypatch.setattr(nets.LaneLinear, "lowp", lambda self, name: getattr(self, name))
+    monkeypatch.setattr(nets.ReLU, "forward", lambda self, x: torch.relu_(x))
+    plain = train()
+    assert len(fast) == len(plain) > 0
+    for p, q in zip(fast, plain):
         assert torch.equal(p, q)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_relu_and_its_gradient_match_torch(dtype):
+    x = torch.randn(3, 64, 33).to(dtype)
+    x[0, 0, :3] = torch.tensor([0.0, -0.0, float("inf")])
+    ours, ref = x.clone().requires_grad_(), x.clone().requires_grad_()
+    upstream = torch.randn(3, 64, 33).to(dtype)
+    y = nets.ReLU()(ours * 1)  # through a product: the in-place ReLU needs a non-leaf input
+    z = torch.relu(ref * 1)
+    (y * upstream).sum().backward()
+    (z * upstream).sum().backward()
+    assert torch.equal(y, z) and torch.equal(ours.grad, ref.grad)
 
 
 @pytest.mark.parametrize("lanes, n_out", [(1, 1), (4, 1), (3, 6)])
