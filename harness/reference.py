@@ -1,8 +1,8 @@
 """Published DeepMind Control returns shipped with the harness (harness/data/published_returns.csv).
 
-Each row is one number someone published: mean evaluation return across their seeds at some
-environment step, with its source, licence and notes. `agent` maps their algorithm onto ours
-(empty where no agent of ours matches, e.g. D4PG).
+Each row is one number someone published: mean return across their seeds at some environment
+step, with its source, licence, notes and protocol (`PROTOCOL`). `agent` maps their algorithm onto
+ours (empty where no agent of ours matches, e.g. D4PG).
 """
 
 from importlib import resources
@@ -10,22 +10,47 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
+# How a row's number was measured, as its source says ("unknown" where it does not): an evaluation
+# or a logged episode, the episodes per seed it averages, the evaluation policy, the action repeat,
+# and whether steps count environment steps or agent decisions.
+PROTOCOL = {"measure": "measure", "episodes": "episodes", "policy": "policy", "action_repeat": "action repeat",
+            "step_unit": "steps"}
+UNKNOWN = "unknown"
+
 
 def load() -> pd.DataFrame:
     """Rows mapped onto our agents, with `std` parsed from `std_or_ci` ("std=9.5" -> 9.5, else NaN)."""
     with resources.files("harness").joinpath("data/published_returns.csv").open() as f:
-        df = pd.read_csv(f, keep_default_na=False, dtype={"agent": str, "std_or_ci": str})
+        df = pd.read_csv(f, keep_default_na=False, dtype=str)
     df = df[df["agent"] != ""]
     # One set of runs published twice (SimbaV2's SAC baseline on humanoid-walk is SimBa's runs) is
     # one piece of evidence: keep the first source, so it is neither plotted nor counted twice.
     df = df.drop_duplicates(subset=["agent", "task", "env_steps", "mean_return", "std_or_ci", "n_seeds"]).copy()
     df["std"] = [float(s.removeprefix("std=")) if s.startswith("std=") else np.nan for s in df["std_or_ci"]]
     df["env_steps"] = df["env_steps"].astype(int)
+    df["n_seeds"] = df["n_seeds"].astype(int)
     df["mean_return"] = df["mean_return"].astype(float)
     return df.reset_index(drop=True)
 
 
+def protocol_differences(row: pd.Series | dict, ours: dict[str, str]) -> list[str]:
+    """The protocol fields where a published row differs from ours or is not stated ('?'), e.g.
+    ['logged episode', '1 episode', 'policy ?', 'action repeat ?']: what a reader must weigh before
+    comparing the two numbers."""
+    out = []
+    for key, name in PROTOCOL.items():
+        theirs = row[key]
+        if theirs == UNKNOWN:
+            out.append(f"{name} ?")
+        elif theirs != ours.get(key, UNKNOWN):
+            out.append({"measure": theirs, "episodes": f"{theirs} episode{'' if theirs == '1' else 's'}",
+                        "policy": f"{theirs} policy", "action_repeat": f"action repeat {theirs}",
+                        "step_unit": f"{theirs} steps"}[key])
+    return out
+
+
 def licenses() -> pd.DataFrame:
-    """One row per source: its short label, full source string and licence, for the report's credits."""
+    """One row per source: its short label, full source string, licence and protocol, for the report's credits."""
     df = load()
-    return df[["label", "source", "license"]].drop_duplicates().sort_values(["label", "source"]).reset_index(drop=True)
+    cols = ["label", "source", "license", *PROTOCOL]
+    return df[cols].drop_duplicates().sort_values(["label", "source"]).reset_index(drop=True)
