@@ -250,6 +250,8 @@ def report(
     band: Annotated[str, typer.Option(help="the band of every curve: ci (95% Student-t CI of the mean), std, "
                                            "minmax (the SAC paper's shading) or none")] = "ci",
     per_seed: Annotated[bool, typer.Option(help="also draw each seed's learning curve as a thin line")] = False,
+    ylim: Annotated[str, typer.Option(help="the y range of return axes: task (each panel its own) or fixed "
+                                           "(0-1000, DMC's range, the same in every panel)")] = "task",
     seed: Annotated[int, typer.Option(help="random seed of the bootstrap")] = 0,
     reps: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
 ) -> None:
@@ -257,7 +259,7 @@ def report(
     from harness.report import write_report
 
     target = out if out is not None else Path("reports") / directories[0].resolve().name
-    path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps)
+    path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps, ylim=ylim)
     console.print(f"report in {path}")
 
 

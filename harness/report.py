@@ -9,9 +9,11 @@ runs got that far; "final" is each (agent, task)'s furthest evaluation.
 """
 
 import json
+import textwrap
 import warnings
 import zlib
 from collections.abc import Iterable
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from functools import cache
 from pathlib import Path
@@ -21,6 +23,7 @@ import scipy.stats
 import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
@@ -44,11 +47,6 @@ def rng_for(seed: int, purpose: str) -> np.random.Generator:
 def ordered(agents: Iterable[str]) -> list[str]:
     names = set(agents)
     return [a for a in AGENT_ORDER if a in names] + sorted(names - set(AGENT_ORDER))
-
-
-def color(agent: str) -> str:
-    """A fixed colour per agent, the same in every figure (agents we do not know get a stable spare)."""
-    return COLORS.get(agent) or EXTRA_COLORS[zlib.crc32(agent.encode()) % len(EXTRA_COLORS)]
 
 
 def fmt_steps(x: float, _pos: object = None) -> str:
@@ -78,8 +76,6 @@ def read_runs(directory: Path) -> pd.DataFrame:
             warnings.warn(f"{e}; the run is shown without its configuration", stacklevel=2)
             meta = {}
         cfg = meta.get("config", {})
-        # Runs written before config.json kept its `starts` know only their latest commit.
-        starts = meta.get("starts") or [{"git_commit": meta.get("git_commit"), "machine": {}}]
         rows.append({"agent": agent, "task": task, "seed": int(seed), "state": st.get("state", "unknown"),
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
@@ -88,9 +84,50 @@ def read_runs(directory: Path) -> pd.DataFrame:
                      "overrides": json.dumps(meta.get("overrides", {}), sort_keys=True),
                      # Runs written before config.json kept `group_seeds` count as one group per cell.
                      "group": ",".join(map(str, meta.get("group_seeds", []))),
-                     "commits": " ".join(dict.fromkeys(str(s.get("git_commit") or "?")[:8] for s in starts)),
-                     "cpus": "; ".join(dict.fromkeys(str((s.get("machine") or {}).get("cpu", "?")) for s in starts))})
+                     # The commit of the latest start; `starts` lists every start since config.json kept them.
+                     "git_commit": meta.get("git_commit") or "",
+                     "starts": json.dumps([{"step": s.get("step"), "time": s.get("time"),
+                                            "git_commit": s.get("git_commit"), "cpu": (s.get("machine") or {}).get("cpu")}
+                                           for s in meta.get("starts", [])]),
+                     **run_protocol(meta)})
     return pd.DataFrame(rows)
+
+
+def run_protocol(meta: dict) -> dict[str, str]:
+    """A run's evaluation protocol in the terms of the published rows (`reference.PROTOCOL`), from its
+    config.json; what the file does not record is "unknown". The harness's evaluations are
+    evaluations, and its steps are environment steps (`config.LOOP_PARAMS`)."""
+    cfg, protocol = meta.get("config", {}), meta.get("protocol", {})
+    episodes = protocol.get("eval_episodes", cfg.get("eval_episodes"))
+    repeat = cfg.get("action_repeat")
+    return {"measure": "evaluation", "episodes": str(episodes) if episodes else reference.UNKNOWN,
+            "policy": "deterministic" if str(protocol.get("eval_action", "")).startswith("deterministic")
+            else reference.UNKNOWN,
+            "action_repeat": str(repeat) if repeat else reference.UNKNOWN, "step_unit": "environment"}
+
+
+def shared_protocol(runs: pd.DataFrame) -> dict[str, str]:
+    """The protocol these runs share, field by field; a field on which they differ reads e.g. "5 or 10"."""
+    return {key: " or ".join(sorted(set(runs[key]))) for key in reference.PROTOCOL}
+
+
+def return_label(protocol: dict[str, str]) -> str:
+    """The y label of a return axis, naming how a seed's score is measured: 'return, 10 deterministic episodes'."""
+    episodes, policy = protocol["episodes"], protocol["policy"]
+    if episodes == reference.UNKNOWN:
+        return "evaluation return"
+    return f"return, {episodes} {'' if policy == reference.UNKNOWN else policy + ' '}episodes"
+
+
+def protocol_text(protocol: dict[str, str]) -> str:
+    """A protocol in words, for the report's prose: 'evaluation over 10 episodes of the deterministic policy
+    per seed, action repeat 1, environment steps'."""
+    unknown = reference.UNKNOWN
+    episodes = "an unrecorded number of" if protocol["episodes"] == unknown else protocol["episodes"]
+    policy = "" if protocol["policy"] == unknown else f" of the {protocol['policy']} policy"
+    repeat = "action repeat not recorded" if protocol["action_repeat"] == unknown else \
+        f"action repeat {protocol['action_repeat']}"
+    return f"{protocol['measure']} over {episodes} episodes{policy} per seed, {repeat}, {protocol['step_unit']} steps"
 
 
 def seed_scores(evals: pd.DataFrame) -> pd.DataFrame:
@@ -138,22 +175,28 @@ def summarize(values: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def published_at(refs: pd.DataFrame, ours: pd.Series, sep: str) -> str:
-    """Published means for this cell's agent and task at exactly its step, joined:
-    'label: mean ± std (n=k), z +1.2', with z our mean's difference over the combined standard error."""
+def published_at(refs: pd.DataFrame, ours: pd.Series, protocol: dict[str, str]) -> list[dict]:
+    """Published means for this cell's agent and task at exactly its step, each as its text
+    'label: mean ± std (n=k), z +1.2', its z (our mean's difference over the combined standard error)
+    and whether its protocol differs from ours; the text adds '⚠ protocol: ...' with the fields that
+    differ or that the source does not state."""
     hit = refs[(refs["agent"] == ours["agent"]) & (refs["task"] == ours["task"]) & (refs["env_steps"] == ours["step"])]
-    parts = []
-    for r in hit.itertuples():
-        spread = f" ± {r.std:.1f}" if np.isfinite(r.std) else ""
-        z = stats.welch_z(ours["mean"], ours["std"], ours["n_seeds"], r.mean_return, r.std, r.n_seeds)
+    out = []
+    for _, r in hit.iterrows():
+        spread = f" ± {r['std']:.1f}" if np.isfinite(r["std"]) else ""
+        z = stats.welch_z(ours["mean"], ours["std"], ours["n_seeds"], r["mean_return"], r["std"], r["n_seeds"])
         z_text = f", z {z:+.1f}" if np.isfinite(z) else ""
-        parts.append(f"{r.label}: {r.mean_return:.1f}{spread} (n={r.n_seeds}){z_text}")
-    return sep.join(parts)
+        differs = reference.protocol_differences(r, protocol)
+        flag = f" ⚠ protocol: {', '.join(differs)}" if differs else ""
+        out.append({"text": f"{r['label']}: {r['mean_return']:.1f}{spread} (n={r['n_seeds']}){z_text}{flag}",
+                    "z": z, "differs": bool(differs)})
+    return out
 
 
 def performance_table(scores: pd.DataFrame, runs: pd.DataFrame, refs: pd.DataFrame) -> pd.DataFrame:
     """Long table, one row per (budget, agent, task), with the published numbers at the same step."""
     planned = runs.groupby(CELL_KEYS)["planned_steps"].max()
+    protocols = {key: shared_protocol(g) for key, g in runs.groupby(CELL_KEYS)}
     parts = []
     for label, vals in snapshots(scores).items():
         s = summarize(vals)
@@ -161,7 +204,10 @@ def performance_table(scores: pd.DataFrame, runs: pd.DataFrame, refs: pd.DataFra
             s["step"] = BUDGETS[label]
         s.insert(0, "budget", label)
         s["planned_steps"] = pd.array([planned.get((a, t)) for a, t in zip(s["agent"], s["task"])], dtype="Int64")
-        s["published"] = [published_at(refs, row, "; ") for _, row in s.iterrows()]
+        published = [published_at(refs, row, protocols[row["agent"], row["task"]]) for _, row in s.iterrows()]
+        s["published"] = ["; ".join(p["text"] for p in ps) for ps in published]
+        s["z_comparisons"] = [sum(np.isfinite(p["z"]) for p in ps) for ps in published]
+        s["z_across_protocols"] = [sum(np.isfinite(p["z"]) and p["differs"] for p in ps) for ps in published]
         parts.append(s)
     out = pd.concat(parts, ignore_index=True)
     budget_rank = {b: i for i, b in enumerate(["final", *BUDGETS])}
@@ -288,20 +334,67 @@ def binned(train: pd.DataFrame, column: str, bins: int = 40) -> pd.DataFrame:
 # ---------------------------------------------------------------- figures
 
 
-def panels(n: int, width: float = 4.2, height: float = 3.2, rows: int = 1) -> tuple[Figure, np.ndarray]:
-    """`n` panels laid out 3 across, each a stack of `rows` axes (e.g. alpha above entropy): axes[rows, n]."""
+YLIMS = ("task", "fixed")
+FIXED_YLIM = (-25.0, 1025.0)  # DMC's 0–1000, with a margin so that a line at 0 or 1000 stays visible
+LEGEND_WIDTH = 44  # characters of a legend label per line, so that a legend fits a panel's slot
+TINY_SPAN = 50.0  # a return panel whose data spans less than this (5% of 0–1000) says so in its title
+
+
+@dataclass(frozen=True)
+class Style:
+    """What every figure of one report shares: each agent's colour, the band around a mean, the y range
+    of return axes ('task': each panel its own; 'fixed': 0–1000) and our protocol, which names the y axis."""
+    colors: dict[str, str]
+    band: str
+    ylim: str
+    protocol: dict[str, str]
+
+    def color(self, agent: str) -> str:
+        return self.colors[agent]
+
+
+def palette(agents: Iterable[str]) -> dict[str, str]:
+    """A colour per agent: ours fixed in every report, any others (variants) the spare colours in
+    order, so that no two agents of one report share a colour while there are spares left."""
+    names = ordered(agents)
+    spares = iter(EXTRA_COLORS * (1 + len(names) // len(EXTRA_COLORS)))
+    return {a: COLORS[a] if a in COLORS else next(spares) for a in names}
+
+
+@dataclass
+class Panels:
+    """A figure of `n` panels laid out 3 across, each a stack of `rows` axes (axes[rows, n]), with
+    optionally a narrow axes right of each panel sharing its y (`side`). The grid's unused slots
+    are one axes for the legend (`spare`), so a figure has no empty slot."""
+    fig: Figure
+    axes: np.ndarray
+    side: list[Axes]
+    spare: Axes | None
+
+
+def panels(n: int, width: float = 4.2, height: float = 3.2, rows: int = 1, side: float = 0.0) -> Panels:
+    """`side` is the side axes' width as a fraction of its panel's (0: none)."""
     ncols = min(n, 3)
     nblocks = -(-n // ncols)
     fig = Figure(figsize=(width * ncols, height * nblocks * rows + 0.9), layout="constrained")
-    grid = fig.subplots(nblocks * rows, ncols, squeeze=False)
+    grid = fig.add_gridspec(nblocks * rows, ncols)
     axes = np.empty((rows, n), dtype=object)
+    sides = []
     for i in range(n):
+        block, col = i // ncols, i % ncols
         for r in range(rows):
-            axes[r, i] = grid[(i // ncols) * rows + r, i % ncols]
-    for i in range(n, nblocks * ncols):
-        for r in range(rows):
-            grid[(i // ncols) * rows + r, i % ncols].set_visible(False)
-    return fig, axes
+            slot = grid[block * rows + r, col]
+            if side:
+                inner = slot.subgridspec(1, 2, width_ratios=[1 - side, side], wspace=0.0)
+                axes[r, i] = fig.add_subplot(inner[0])
+                sides.append(fig.add_subplot(inner[1], sharey=axes[r, i]))
+            else:
+                axes[r, i] = fig.add_subplot(slot)
+    spare = None
+    if n % ncols:
+        spare = fig.add_subplot(grid[(nblocks - 1) * rows:, n % ncols:])
+        spare.axis("off")
+    return Panels(fig, axes, sides, spare)
 
 
 def finish_axis(ax: Axes, title: str | None = None, ylabel: str | None = None) -> None:
@@ -313,6 +406,21 @@ def finish_axis(ax: Axes, title: str | None = None, ylabel: str | None = None) -
         ax.set_ylabel(ylabel)
 
 
+def return_axis(ax: Axes, style: Style, title: str, lo: float, hi: float) -> None:
+    """A return axis: the report's y range, the protocol as its label, and a title that says where the
+    data span under TINY_SPAN (humanoid-walk at 100k: 0–2 of 1000), which a per-task range would hide."""
+    if style.ylim == "fixed":
+        ax.set_ylim(*FIXED_YLIM)
+    else:
+        top = ax.get_ylim()[1]
+        ax.set_ylim(bottom=-0.04 * top)  # returns are >= 0; cut published error bars that reach below
+    if hi - lo < TINY_SPAN:
+        title += f"\n(our returns span only {lo:.1f}–{hi:.1f} of 0–1000)"
+    ax.set_title(title)
+    ax.set_ylabel(return_label(style.protocol))
+    ax.grid(alpha=0.3)
+
+
 def save(fig: Figure, figures: Path, name: str) -> str:
     """Write name.png and name.svg; returns the PNG path relative to the report."""
     figures.mkdir(parents=True, exist_ok=True)
@@ -321,136 +429,189 @@ def save(fig: Figure, figures: Path, name: str) -> str:
     return f"figures/{name}.png"
 
 
-def legend(fig: Figure, groups: list[list], ncols: int) -> None:
-    """One legend below the panels; each group of handles starts a new row, read left to right.
+Entry = tuple[object, str]  # a legend handle (an artist, or a tuple of them drawn side by side) and its label
 
-    Columns are capped by the figure's width so that long labels are never cut off at its edges."""
-    longest = max(len(h.get_label()) for group in groups for h in group)
-    ncols = max(1, min(ncols, int(fig.get_figwidth() / (0.8 + 0.075 * longest))))
-    rows: list[list] = []
+
+def legend(grid: Panels, groups: list[list[Entry]]) -> None:
+    """One legend for the figure, in its spare slot where it has one, else below the panels; each
+    group of entries starts a new row (below) or follows the last (in the slot). Columns are capped
+    by the width at hand, so that long labels are never cut off."""
+    entries = [e for group in groups for e in group]
+    longest = max(len(line) for _, label in entries for line in label.splitlines())
+    handler = {tuple: HandlerTuple(ndivide=None)}
+    if grid.spare is not None:
+        width = grid.spare.get_position().width * grid.fig.get_figwidth()
+        ncols = max(1, min(len(entries), int(width / (0.8 + 0.07 * longest))))
+        grid.spare.legend(*zip(*entries), loc="center", ncols=ncols, frameon=False, fontsize=9, handler_map=handler)
+        return
+    ncols = max(1, min(max(len(g) for g in groups), int(grid.fig.get_figwidth() / (0.8 + 0.075 * longest))))
+    rows: list[list[Entry]] = []
     for group in groups:
         rows += [group[i:i + ncols] for i in range(0, len(group), ncols)]
-    blank = Line2D([], [], alpha=0.0, label=" ")
-    grid = [row + [blank] * (ncols - len(row)) for row in rows]
-    handles = [grid[r][c] for c in range(ncols) for r in range(len(grid))]  # matplotlib fills columns first
-    fig.legend(handles=handles, loc="outside lower center", ncols=ncols, frameon=False, fontsize=9)
+    blank = (Line2D([], [], alpha=0.0), " ")
+    table = [row + [blank] * (ncols - len(row)) for row in rows]
+    ordered_entries = [table[r][c] for c in range(ncols) for r in range(len(table))]  # matplotlib fills columns first
+    grid.fig.legend(*zip(*ordered_entries), loc="outside lower center", ncols=ncols, frameon=False, fontsize=9,
+                    handler_map=handler)
 
 
-def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, band: str, per_seed: bool,
-                           figures: Path) -> str:
-    """One panel per task, one line per agent, published points with error bars at their steps."""
+def agent_entries(agents: Iterable[str], style: Style) -> list[Entry]:
+    return [(Line2D([], [], color=style.color(a), lw=2), a) for a in agents]
+
+
+def published_panel(ax: Axes, refs: pd.DataFrame, scores: pd.DataFrame, labels: list[str], agents: list[str],
+                    style: Style) -> None:
+    """Published points beside a task's curves, one slot per step they were published at, so that
+    they never crowd our last step: each point coloured by agent and shaped by source, with ± std;
+    a short line in the agent's colour is our mean at that step."""
+    steps = sorted(refs["env_steps"].unique())
+    for k, step in enumerate(steps):
+        at = refs[refs["env_steps"] == step]
+        at = at.assign(rank=at["agent"].map(agents.index)).sort_values(["rank", "label"])
+        for j, row in enumerate(at.itertuples()):
+            x = k - 0.4 + 0.8 * (j + 0.5) / len(at)
+            ax.errorbar(x, row.mean_return, yerr=row.std if np.isfinite(row.std) else None,
+                        fmt=MARKERS[labels.index(row.label) % len(MARKERS)], color=style.color(row.agent), mfc="white",
+                        ms=5, capsize=2, lw=1, zorder=3)
+        ours = scores[scores["step"] == step].groupby("agent")["return"].mean()
+        for agent in agents:
+            if agent in ours and agent in set(at["agent"]):
+                ax.hlines(ours[agent], k - 0.45, k + 0.45, color=style.color(agent), lw=1.5, alpha=0.8)
+    ax.set_xlim(-0.5, max(len(steps), 1) - 0.5)
+    ax.set_xticks(range(len(steps)), [fmt_steps(s) for s in steps])
+    ax.tick_params(labelleft=False)
+    ax.grid(alpha=0.3, axis="y")
+    ax.set_title("published", fontsize=9)
+    if not steps:
+        ax.text(0.5, 0.5, "none by\nthis step", transform=ax.transAxes, ha="center", va="center", fontsize=8)
+
+
+def published_entries(refs: pd.DataFrame, labels: list[str], style: Style) -> list[Entry]:
+    """One key entry per source: its marker in the colour of each agent it has numbers for, and its
+    label with the fields of its protocol that differ from ours (⚠)."""
+    entries = []
+    for lb in labels:
+        rows = refs[refs["label"] == lb]
+        marker = MARKERS[labels.index(lb) % len(MARKERS)]
+        handle = tuple(Line2D([], [], ls="", marker=marker, color=style.color(a), mfc="white")
+                       for a in ordered(rows["agent"].unique()))
+        differs = reference.protocol_differences(rows.iloc[0], style.protocol)
+        text = f"{lb}" + (f" (⚠ {', '.join(differs)})" if differs else "")
+        entries.append((handle, textwrap.fill(text, LEGEND_WIDTH, subsequent_indent="  ")))
+    return entries
+
+
+def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Style, per_seed: bool) -> Figure:
+    """One panel per task, one line per agent; beside each, the published points up to our furthest
+    step (later ones stay in the tables)."""
     tasks = sorted(scores["task"].unique())
     agents = ordered(scores["agent"].unique())
-    fig, axes = panels(len(tasks))
     shown_refs = refs[refs["agent"].isin(agents) & refs["task"].isin(tasks)]
+    last = scores.groupby("task")["step"].max()
+    shown_refs = shown_refs[np.array([s <= last[t] for s, t in zip(shown_refs["env_steps"], shown_refs["task"])],
+                                     dtype=bool)]
     labels = sorted(shown_refs["label"].unique())
-    used_labels: set[str] = set()
-    for ax, task in zip(axes[0], tasks):
-        t = scores[scores["task"] == task]
-        xmax = float(t["step"].max())
+    grid = panels(len(tasks), width=5.0, side=0.25 if len(shown_refs) else 0.0)
+    for i, task in enumerate(tasks):
+        ax, t = grid.axes[0, i], scores[scores["task"] == task]
+        lo, hi = np.inf, -np.inf
         for agent in agents:
             g = t[t["agent"] == agent]
             if g.empty:
                 continue
-            c = curve(g, "return", band)
-            ax.plot(c["step"], c["mean"], color=color(agent), lw=1.8)
-            ax.fill_between(c["step"], c["lo"], c["hi"], color=color(agent), alpha=0.2, lw=0)
+            c = curve(g, "return", style.band)
+            ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.8)
+            ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.2, lw=0)
+            lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
             if per_seed:
                 for _, s in g.groupby("seed"):
-                    ax.plot(s["step"], s["return"], color=color(agent), lw=0.6, alpha=0.45)
-        # Published points up to our furthest step (later ones would squash our curves); they are
-        # nudged sideways by source so that points at the same step stay readable.
-        r = shown_refs[(shown_refs["task"] == task) & (shown_refs["env_steps"] <= xmax * 1.02)]
-        for row in r.itertuples():
-            j = labels.index(row.label)
-            dx = 0.012 * xmax * (j - (len(labels) - 1) / 2)
-            ax.errorbar(row.env_steps + dx, row.mean_return, yerr=row.std if np.isfinite(row.std) else None,
-                        fmt=MARKERS[j % len(MARKERS)], color=color(row.agent), mfc="white", ms=5, capsize=2,
-                        lw=1, zorder=3)
-            used_labels.add(row.label)
-        top = ax.get_ylim()[1]
-        ax.set_ylim(bottom=-0.04 * top)  # returns are >= 0; cut published error bars that reach below
-        finish_axis(ax, task, "eval return")
+                    ax.plot(s["step"], s["return"], color=style.color(agent), lw=0.6, alpha=0.45)
+                lo, hi = min(lo, g["return"].min()), max(hi, g["return"].max())
+        if grid.side:
+            published_panel(grid.side[i], shown_refs[shown_refs["task"] == task], t, labels, agents, style)
+        return_axis(ax, style, task, lo, hi)
+        ax.xaxis.set_major_formatter(FuncFormatter(fmt_steps))
         ax.set_xlabel("environment steps")
-    lines = [Line2D([], [], color=color(a), lw=2, label=a) for a in agents]
-    points = [Line2D([], [], ls="", marker=MARKERS[labels.index(lb) % len(MARKERS)], color="0.3", mfc="white",
-                     label=f"published: {lb}") for lb in labels if lb in used_labels]
-    legend(fig, [lines, points], max(len(lines), min(len(points), 4)))
-    fig.suptitle(f"Evaluation return, mean over seeds\n(band: {band_name(band)})")
-    return save(fig, figures, "learning_curves")
+    points = published_entries(shown_refs, labels, style)
+    ours = [(Line2D([], [], color="0.3", lw=1.5), "our mean at a published step")] if points else []
+    legend(grid, [agent_entries(agents, style), ours + points])
+    grid.fig.suptitle(f"Evaluation return, mean over seeds (band: {band_name(style.band)})"
+                      + ("\npublished points: mean ± std across their seeds, ⚠ where measured otherwise than ours"
+                         if points else ""))
+    return grid.fig
 
 
-def sample_efficiency_figure(scores: pd.DataFrame, seed: int, reps: int, figures: Path) -> str:
+def sample_efficiency_figure(scores: pd.DataFrame, seed: int, reps: int, style: Style) -> Figure:
     """IQM across tasks against steps: how fast each agent gets good, not only where it ends."""
-    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
     agents = ordered(scores["agent"].unique())
     for agent in agents:
         c = iqm_curve(scores, agent, seed, reps)
-        ax.plot(c["step"], c["iqm"], color=color(agent), lw=1.8, label=agent)
-        ax.fill_between(c["step"], c["lo"], c["hi"], color=color(agent), alpha=0.2, lw=0)
+        ax.plot(c["step"], c["iqm"], color=style.color(agent), lw=1.8)
+        ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.2, lw=0)
     finish_axis(ax, "IQM across tasks and seeds (95% stratified bootstrap CI)", "IQM of return / 1000")
     ax.set_xlabel("environment steps")
-    ax.legend(frameon=False)
-    return save(fig, figures, "sample_efficiency")
+    fig.legend(*zip(*agent_entries(agents, style)), loc="outside lower center", ncols=len(agents), frameon=False)
+    return fig
 
 
-def profile_figure(values: pd.DataFrame, seed: int, reps: int, figures: Path) -> str:
+def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> Figure:
     """The whole distribution of final scores, which a single aggregate number hides."""
     taus = np.linspace(0.0, 1.0, 101)
-    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
+    entries = []
     for agent in ordered(values["agent"].unique()):
         per_task = task_scores(values, agent)
         point, lo, hi = stats.performance_profile([per_task[t] for t in sorted(per_task)], taus,
                                                   rng_for(seed, f"profile/{agent}"), reps)
-        ax.plot(taus, point, color=color(agent), lw=1.8, label=f"{agent} ({len(per_task)} tasks)")
-        ax.fill_between(taus, lo, hi, color=color(agent), alpha=0.2, lw=0)
+        ax.plot(taus, point, color=style.color(agent), lw=1.8)
+        ax.fill_between(taus, lo, hi, color=style.color(agent), alpha=0.2, lw=0)
+        entries.append((Line2D([], [], color=style.color(agent), lw=2), f"{agent} ({len(per_task)} tasks)"))
     ax.set_xlabel(r"normalized score $\tau$ (return / 1000)")
     ax.set_ylabel(r"fraction of runs with score > $\tau$")
     ax.set_title("Performance profile at the final evaluation (95% CI)")
     ax.set_xlim(0, 1)
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(frameon=False)
-    return save(fig, figures, "performance_profile")
+    fig.legend(*zip(*entries), loc="outside lower center", ncols=min(len(entries), 3), frameon=False)
+    return fig
 
 
-def temperature_figure(train: pd.DataFrame, band: str, figures: Path) -> str | None:
-    """Alpha (log scale) and policy entropy against -dim(A), for the agents that log them (SAC's)."""
+def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
+    """Alpha (log scale) and policy entropy in nats against the target -dim(A), for the agents that log them."""
     d = train.dropna(subset=["alpha"])
     if d.empty:
         return None
     tasks = sorted(d["task"].unique())
     agents = ordered(d["agent"].unique())
-    fig, axes = panels(len(tasks), rows=2, height=2.8)
+    grid = panels(len(tasks), rows=2, height=2.8)
     for i, task in enumerate(tasks):
         t = d[d["task"] == task]
         for agent in agents:
             g = t[t["agent"] == agent]
             for r, column in enumerate(("alpha", "entropy")):
-                b = curve(binned(g, column), column, band)
+                b = curve(binned(g, column), column, style.band)
                 if b.empty:
                     continue
-                axes[r, i].plot(b["step"], b["mean"], color=color(agent), lw=1.8)
-                axes[r, i].fill_between(b["step"], b["lo"], b["hi"], color=color(agent), alpha=0.2, lw=0)
+                grid.axes[r, i].plot(b["step"], b["mean"], color=style.color(agent), lw=1.8)
+                grid.axes[r, i].fill_between(b["step"], b["lo"], b["hi"], color=style.color(agent), alpha=0.2, lw=0)
         positive = t["alpha"][t["alpha"] > 0]
         if len(positive) and positive.max() > 10 * positive.min():  # log scale only across a decade or more
-            axes[0, i].set_yscale("log")
-            axes[0, i].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-            axes[0, i].yaxis.set_minor_formatter(NullFormatter())
-        finish_axis(axes[0, i], task, r"temperature $\alpha$")
-        target = -action_dim(task)
-        axes[1, i].axhline(target, color="black", ls="--", lw=1)
-        axes[1, i].annotate(f"target −dim(A) = {target}", (0.02, target), xycoords=("axes fraction", "data"),
-                            textcoords="offset points", xytext=(0, 4), fontsize=8)
-        finish_axis(axes[1, i], None, "policy entropy (nats)")
-        axes[1, i].set_xlabel("environment steps")
-    handles = [Line2D([], [], color=color(a), lw=2, label=a) for a in agents]
-    handles.append(Line2D([], [], color="black", ls="--", lw=1, label="target entropy −dim(A)"))
-    legend(fig, [handles], len(handles))
-    fig.suptitle(f"SAC temperature and policy entropy over training\n(mean over seeds; band: {band_name(band)})")
-    return save(fig, figures, "temperature_entropy")
+            grid.axes[0, i].set_yscale("log")
+            grid.axes[0, i].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            grid.axes[0, i].yaxis.set_minor_formatter(NullFormatter())
+        # The target's value goes in the title, not beside its line, where it would sit on the curves.
+        finish_axis(grid.axes[0, i], f"{task} (target entropy −{action_dim(task)} nats)", r"temperature $\alpha$")
+        grid.axes[1, i].axhline(-action_dim(task), color="black", ls="--", lw=1)
+        finish_axis(grid.axes[1, i], None, "policy entropy (nats)")
+        grid.axes[1, i].set_xlabel("environment steps")
+    target_entry = (Line2D([], [], color="black", ls="--", lw=1), "target entropy −dim(A), nats")
+    legend(grid, [[*agent_entries(agents, style), target_entry]])
+    grid.fig.suptitle(f"SAC temperature and policy entropy over training\n(mean over seeds; band: "
+                      f"{band_name(style.band)})")
+    return grid.fig
 
 
 def soft_critics(runs: pd.DataFrame) -> set[str]:
@@ -461,8 +622,8 @@ def soft_critics(runs: pd.DataFrame) -> set[str]:
     return {a for a, base in zip(runs["agent"], runs["base_agent"]) if base in AGENTS and AGENTS[base].cls.soft_value}
 
 
-def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agents: set[str], band: str,
-                          figures: Path) -> str | None:
+def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agents: set[str],
+                          style: Style) -> Figure | None:
     """Each critic against the return it is trained to predict, on the policy it evaluates (as in the
     TD3 paper's Figure 1): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
     stochastic policy (values.parquet), a plain critic's Q(s0, pi(s0)) against the discounted return
@@ -475,26 +636,26 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
     if not rows:
         return None
     tasks = sorted(set(scores["task"]) | set(soft["task"]))
-    fig, axes = panels(len(tasks), rows=len(rows))
+    grid = panels(len(tasks), rows=len(rows))
     agents = []
     for r, (data, target, label) in enumerate(rows):
         for i, task in enumerate(tasks):
-            ax, t = axes[r, i], data[data["task"] == task]
+            ax, t = grid.axes[r, i], data[data["task"] == task]
             for agent in ordered(t["agent"].unique()):
                 agents.append(agent)
                 g = t[t["agent"] == agent]
                 for column, ls in (("q_initial", "-"), (target, "--")):
-                    c = curve(g, column, band)
-                    ax.plot(c["step"], c["mean"], color=color(agent), lw=1.6, ls=ls)
-                    ax.fill_between(c["step"], c["lo"], c["hi"], color=color(agent), alpha=0.12, lw=0)
+                    c = curve(g, column, style.band)
+                    ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.6, ls=ls)
+                    ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.12, lw=0)
             finish_axis(ax, task if r == 0 else None, label)
             ax.set_xlabel("environment steps")
-    lines = [Line2D([], [], color=color(a), lw=2, label=a) for a in ordered(set(agents))]
-    styles = [Line2D([], [], color="0.3", lw=1.6, label="critic's Q at the first state"),
-              Line2D([], [], color="0.3", lw=1.6, ls="--", label="return it predicts, measured")]
-    legend(fig, [lines, styles], len(lines))
-    fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band: {band_name(band)})")
-    return save(fig, figures, "overestimation")
+    styles = [(Line2D([], [], color="0.3", lw=1.6), "critic's Q at the first state"),
+              (Line2D([], [], color="0.3", lw=1.6, ls="--"), "return it predicts, measured")]
+    legend(grid, [agent_entries(ordered(set(agents)), style), styles])
+    grid.fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band: "
+                      f"{band_name(style.band)})")
+    return grid.fig
 
 
 def sweeps(runs: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
@@ -513,43 +674,48 @@ def sweeps(runs: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
 LAST_EVALS = 3  # the sensitivity figure's second measure: the mean over each seed's last evaluations
 
 
-def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, float], key: str, band: str,
-                figures: Path) -> tuple[str, pd.DataFrame]:
+def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, float], key: str,
+                style: Style) -> tuple[Figure, pd.DataFrame]:
     """Final return (and the mean over the last LAST_EVALS evaluations) against the swept value, per
     task; for an alpha sweep, learned-alpha `sac` as a horizontal band and its final alpha marked."""
     d = scores[scores["agent"].isin(members)].assign(value=lambda x: x["agent"].map(members))
     tasks = sorted(d["task"].unique())
-    fig, axes = panels(len(tasks))
+    grid = panels(len(tasks))
     rows = []
-    for ax, task in zip(axes[0], tasks):
+    entries: dict[str, object] = {}
+    for ax, task in zip(grid.axes[0], tasks):
         t = d[d["task"] == task]
         final = at_final(t)
         recent = t[t.groupby(RUN_KEYS)["step"].rank(ascending=False, method="first") <= LAST_EVALS]
         recent = recent.groupby(RUN_KEYS + ["value"], as_index=False)["return"].mean()
+        lo, hi = np.inf, -np.inf
+        title = task
         for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
-            c = curve(data.rename(columns={"step": "at", "value": "step"}), "return", band)
-            ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4, label=label)
+            c = curve(data.rename(columns={"step": "at", "value": "step"}), "return", style.band)
+            entries[label], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
             ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
+            lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
             rows += [{"task": task, key: r.step, "measure": label, "n_seeds": r.n, "mean": r.mean, "lo": r.lo,
                       "hi": r.hi} for r in c.itertuples()]
         learned = scores[(scores["agent"] == "sac") & (scores["task"] == task)] if key == "alpha" else scores[:0]
         if len(learned):
-            c = curve(at_final(learned).assign(step=0), "return", band).iloc[0]
-            ax.axhspan(c["lo"], c["hi"], color=color("sac"), alpha=0.15, lw=0)
-            ax.axhline(c["mean"], color=color("sac"), lw=1.5, label="learned α (sac), final")
+            c = curve(at_final(learned).assign(step=0), "return", style.band).iloc[0]
+            ax.axhspan(c["lo"], c["hi"], color=style.color("sac"), alpha=0.15, lw=0)
+            entries["learned α (sac), final"] = ax.axhline(c["mean"], color=style.color("sac"), lw=1.5)
+            lo, hi = min(lo, c["lo"]), max(hi, c["hi"])
             ends = train[(train["agent"] == "sac") & (train["task"] == task)].dropna(subset=["alpha"])
             if len(ends):
                 alpha = float(ends.loc[ends.groupby("seed")["step"].idxmax(), "alpha"].mean())
-                ax.axvline(alpha, color=color("sac"), ls=":", lw=1.5, label=f"where learned α ends ({alpha:.3g})")
+                entries["where learned α ends (mean over seeds)"] = ax.axvline(alpha, color=style.color("sac"),
+                                                                               ls=":", lw=1.5)
+                title += f"\nlearned α ends at {alpha:.3g}"
         if (d["value"] > 0).all():
             ax.set_xscale("log")
-        ax.set_title(task)
         ax.set_xlabel(key)
-        ax.set_ylabel("evaluation return")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.suptitle(f"Sensitivity to {key}\n(mean over seeds; band: {band_name(band)})")
-    return save(fig, figures, f"sensitivity_{key}"), pd.DataFrame(rows)
+        return_axis(ax, style, title, lo, hi)
+    legend(grid, [[(handle, label) for label, handle in entries.items()]])
+    grid.fig.suptitle(f"Sensitivity to {key}\n(mean over seeds; band: {band_name(style.band)})")
+    return grid.fig, pd.DataFrame(rows)
 
 
 # ---------------------------------------------------------------- markdown
@@ -581,7 +747,8 @@ def runs_section(runs: pd.DataFrame) -> list[str]:
            md_table(["agent", *tasks], rows), ""]
     unfinished = runs[runs["state"] != "done"]
     if len(unfinished):
-        out += ["Runs not done (their evaluations so far are included; tables say how many seeds each cell holds):",
+        out += ["Runs not known to be done (their evaluations so far are included; tables say how many seeds each "
+                "cell holds):",
                 "", md_table(["agent", "task", "seed", "state", "step", "reason"],
                              [[r.agent, r.task, r.seed, r.state,
                                f"{r.step:,} / {int(r.planned_steps):,}" if pd.notna(r.planned_steps) else f"{r.step:,}",
@@ -592,13 +759,27 @@ def runs_section(runs: pd.DataFrame) -> list[str]:
     return out
 
 
-def performance_section(perf: pd.DataFrame) -> list[str]:
+def comparisons_text(g: pd.DataFrame) -> str:
+    """How many z values one table shows and how many of them cross protocols, and what that many
+    comparisons mean: about one in twenty reaches |z| ≥ 2 by chance alone, more with few seeds."""
+    n, across = int(g["z_comparisons"].sum()), int(g["z_across_protocols"].sum())
+    if n == 0:
+        return "This table shows no z."
+    plural = "s" if n != 1 else ""
+    return (f"This table makes {n} comparison{plural} with a z, {across} of them across protocols (⚠). Were no "
+            f"published mean truly different from ours, about {n / 20:.1f} of them would still reach |z| ≥ 2 by "
+            "chance alone, and more with so few seeds, whose z has heavier tails than a normal one.")
+
+
+def performance_section(perf: pd.DataFrame, protocol: dict[str, str]) -> list[str]:
     out = ["## Final performance", "",
-           "Evaluation return across seeds: mean ± std (ddof 1), median and IQM. `seeds` is the number of seeds "
-           "in the cell. Published numbers are at the same environment step (mean ± std across their seeds); "
-           "z is our mean minus theirs over the combined standard error √(s₁²/n₁ + s₂²/n₂), shown where both "
-           "sides have a std and at least 2 seeds; with so few seeds it is a rough guide, not a significance test.",
-           ""]
+           f"Ours: {protocol_text(protocol)}. Evaluation return across seeds: mean ± std (ddof 1), median and IQM. "
+           "`seeds` is the number of seeds in the cell. Published numbers are at the same environment step "
+           "(mean ± std across their seeds); z is our mean minus theirs over the combined standard error "
+           "√(s₁²/n₁ + s₂²/n₂), shown where both sides have a std and at least 2 seeds; with so few seeds it is "
+           "a rough guide, not a significance test. ⚠ marks a published number measured otherwise than ours, "
+           "with the fields that differ (? where its source does not say); the protocol of each source is under "
+           "Published references.", ""]
     for label, g in perf.groupby("budget", sort=False):
         title = "At each cell's final evaluation" if label == "final" else f"At {label} steps"
         rows = []
@@ -610,15 +791,16 @@ def performance_section(perf: pd.DataFrame) -> list[str]:
                          r.published.replace("; ", "<br>") or "-"])
         step_col = "step / planned" if label == "final" else "step"
         out += [f"### {title}", "", md_table(["agent", "task", "seeds", step_col, "mean ± std", "median", "IQM",
-                                              "published"], rows), ""]
+                                              "published"], rows), "", comparisons_text(g), ""]
     return out
 
 
 def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
     out = ["## Aggregates across tasks", "",
-           "On return / 1000, all runs of all tasks pooled; 95% CIs from a stratified bootstrap (seeds resampled "
-           "within each task). Optimality gap: mean of max(0, 1 − score), lower is better. A budget row appears "
-           "only where every task of that agent reached the budget.", ""]
+           "On return / 1000, by rliable's definitions: the mean and the median across tasks are of the per-task "
+           "mean scores, IQM and the optimality gap pool every run of every task. 95% CIs from a stratified "
+           "bootstrap (seeds resampled within each task). Optimality gap: mean of max(0, 1 − score), lower is "
+           "better. A budget row appears only where every task of that agent reached the budget.", ""]
     metrics = list(stats.AGGREGATES)
     for label, g in agg.groupby("budget", sort=False):
         rows = []
@@ -639,37 +821,95 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
     return out
 
 
-def compute_section(runs: pd.DataFrame, evals: pd.DataFrame) -> list[str]:
-    """Wall time and throughput per run group, from the evaluations' cumulative wall clock."""
-    wall = evals.groupby(["agent", "task", "seed"])["wall_time_s"].max().rename("wall").reset_index()
-    cells = runs.merge(wall, on=["agent", "task", "seed"])
+def seed_list(seeds: Iterable[int]) -> str:
+    """Seeds as runs of consecutive numbers: [0, 1, 2, 4] -> '0–2, 4'."""
+    out: list[list[int]] = []
+    for seed in sorted(seeds):
+        if out and seed == out[-1][-1] + 1:
+            out[-1].append(seed)
+        else:
+            out.append([seed])
+    return ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in out)
+
+
+def short_commit(commit: str | None) -> str:
+    if not commit:
+        return "?"
+    return commit[:8] + ("+dirty" if commit.endswith("+dirty") else "")
+
+
+def run_groups(runs: pd.DataFrame) -> Iterable[tuple[str, str, pd.DataFrame]]:
+    """(agent, task, runs) for each run group, in the report's order; runs without `group_seeds`
+    count as one group per cell."""
+    order = ordered(runs["agent"])
+    for (agent, task, _), g in sorted(runs.groupby(["agent", "task", "group"]),
+                                      key=lambda kv: (order.index(kv[0][0]), kv[0][1], kv[1]["seed"].min())):
+        yield agent, task, g
+
+
+def starts_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Every start of every run group, the first included, from config.json's `starts` (the seeds of a
+    group start together). Older runs kept fewer: a group whose first recorded start is past step 0
+    says that its earlier starts were not recorded, and one with no `starts` at all shows only the
+    commit config.json names, its latest start's."""
+    rows = []
+    for agent, task, g in run_groups(runs):
+        seeds = seed_list(g["seed"])
+        starts = json.loads(g["starts"].iloc[0])
+        if not starts:
+            rows.append({"agent": agent, "task": task, "seeds": seeds, "step": None, "time": None,
+                         "git_commit": short_commit(g["git_commit"].iloc[0]), "cpu": None,
+                         "note": "starts not recorded; the commit is the latest start's"})
+        for k, start in enumerate(starts):
+            note = "earlier starts not recorded" if k == 0 and (start["step"] or 0) > 0 else ""
+            rows.append({"agent": agent, "task": task, "seeds": seeds, "step": start["step"],
+                         "time": (start["time"] or "")[:16].replace("T", " "),
+                         "git_commit": short_commit(start["git_commit"]), "cpu": start["cpu"], "note": note})
+    columns = ["agent", "task", "seeds", "step", "time", "git_commit", "cpu", "note"]
+    return pd.DataFrame(rows, columns=columns).astype({"step": "Int64"})
+
+
+def compute_section(runs: pd.DataFrame, evals: pd.DataFrame, starts: pd.DataFrame) -> list[str]:
+    """Wall time and throughput per cell, from the evaluations' cumulative wall clock, and every start of
+    every run group (`starts_table`)."""
+    last = evals.groupby(RUN_KEYS).agg(wall=("wall_time_s", "max"), evaluated=("step", "max")).reset_index()
+    cells = runs.merge(last, on=RUN_KEYS)
     rows, total = [], 0.0
-    groups, order = cells.groupby(["agent", "task"]), ordered(cells["agent"])
+    groups, order = cells.groupby(CELL_KEYS), ordered(cells["agent"])
     for agent, task in sorted(groups.groups, key=lambda key: (order.index(key[0]), key[1])):
         g = groups.get_group((agent, task))
         # Seeds that train together take their slowest seed's time; a cell's seeds may have been
         # trained as several groups one after another (`--seed-list`), whose times add up.
         hours = g.groupby("group")["wall"].max().sum() / 3600
         total += hours
-        steps_per_s = g["step"].sum() / (hours * 3600) if hours > 0 else np.nan
-        rows.append([agent, task, len(g), f"{g['step'].min():,}", fmt(hours, 2), fmt(steps_per_s, 0),
-                     " ".join(sorted(set(g["precision"]))), " ".join(dict.fromkeys(" ".join(g["commits"]).split())),
-                     "; ".join(sorted(set(g["cpus"])))])
+        steps_per_s = g["evaluated"].sum() / (hours * 3600) if hours > 0 else np.nan
+        rows.append([agent, task, len(g), g["group"].nunique(), f"{g['evaluated'].min():,}", fmt(hours, 2),
+                     fmt(steps_per_s, 0), " ".join(sorted(set(g["precision"])))])
+    start_rows = [[r.agent, r.task, r.seeds, "-" if pd.isna(r.step) else f"{int(r.step):,}",
+                   *("-" if pd.isna(v) else v for v in (r.time, r.git_commit, r.cpu)), r.note]
+                  for r in starts.itertuples()]
     return ["## Compute", "",
-            f"Wall time of each cell (its seeds train together, or as several groups whose times add up), "
-            f"training and evaluation included, summed over the stretches of a resumed run: {total:.1f} h in all. "
-            "Steps/s counts every seed's environment steps. Commits and CPUs list every start of the group's runs.", "",
-            md_table(["agent", "task", "seeds", "step", "hours", "steps/s", "precision", "commits", "CPU"], rows), ""]
+            "Wall time of each cell up to its last evaluation (its seeds train together, or as several groups whose "
+            "times add up), training and evaluation included, summed over the stretches of a resumed run: "
+            f"{total:.1f} h in all. Steps/s counts every seed's environment steps.", "",
+            md_table(["agent", "task", "seeds", "groups", "step", "hours", "steps/s", "precision"], rows), "",
+            "### Starts", "",
+            "Every start of every run group, from `config.json`, the first at step 0. Runs made before "
+            "`config.json` kept every start have fewer on record; their rows say so.", "",
+            md_table(["agent", "task", "seeds", "step", "time (UTC)", "commit", "CPU", "note"], start_rows), ""]
 
 
 def credits_section() -> list[str]:
     lic = reference.licenses()
-    rows = [[r.label, r.source, r.license] for r in lic.itertuples()]
+    rows = [[r["label"], r["source"], r["license"],
+             *(r[key].replace(reference.UNKNOWN, "?") for key in reference.PROTOCOL)] for _, r in lic.iterrows()]
     return ["## Published references", "",
-            "From `harness/data/published_returns.csv` (see `harness/data/README.md`). Step counting and "
-            "protocols differ between sources; read each row's `note` before comparing. Points beyond our last "
-            "evaluated step are left off the figures but stay in the tables.", "",
-            md_table(["label", "source", "licence"], rows), ""]
+            "From `harness/data/published_returns.csv` (see `harness/data/README.md`), with each source's protocol "
+            "as it states it (? where it does not): whether the number is an evaluation or a logged episode, the "
+            "episodes per seed it averages, the evaluation policy, the action repeat and what a step counts. Read "
+            "each row's `note` too before comparing. Points beyond our last evaluated step are left off the "
+            "figures but stay in the tables.", "",
+            md_table(["label", "source", "licence", *reference.PROTOCOL.values()], rows), ""]
 
 
 def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
@@ -708,10 +948,12 @@ def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame
 
 
 def write_report(directories: Path | list[Path], out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
-                 reps: int = 2000) -> Path:
+                 reps: int = 2000, ylim: str = "task") -> Path:
     """Read one or more results folders and write report.md, figures/ and tables/ under `out`."""
     if band not in BANDS:
         raise UserError(f"--band must be one of {', '.join(BANDS)}, got {band!r}")
+    if ylim not in YLIMS:
+        raise UserError(f"--ylim must be one of {', '.join(YLIMS)}, got {ylim!r}")
     if reps <= 0:
         raise UserError(f"--reps must be positive, got {reps}")
     directories = [Path(d) for d in (directories if isinstance(directories, list) else [directories])]
@@ -721,12 +963,15 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     figures, tables = out / "figures", out / "tables"
     tables.mkdir(parents=True, exist_ok=True)
     written = {"runs": runs}
+    protocol = shared_protocol(runs)
+    style = Style(palette(runs["agent"]), band, ylim, protocol)
+    y_range = "each panel its own y range" if ylim == "task" else "every return axis 0–1000"
 
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     sources = ", ".join(f"`{d}`" for d in directories)
     md = [f"# Report: {' + '.join(d.resolve().name for d in directories)}", "",
-          f"Made from {sources} on {now}. Returns are evaluation returns of the deterministic policy; a seed's "
-          "score at a step is the mean over its evaluation episodes there. Steps are environment steps.", ""]
+          f"Made from {sources} on {now}. Returns: {protocol_text(protocol)} (from the runs' `config.json`); a "
+          "seed's score at a step is the mean over its evaluation episodes there.", ""]
     md += runs_section(runs)
     if evals.empty:
         md += ["No evaluations have been written yet.", ""]
@@ -738,37 +983,41 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         poi = improvement_table(scores, seed, reps)
         written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi}
 
-        md += ["## Learning curves", "",
-               image(learning_curves_figure(scores, refs, band, per_seed, figures), "learning curves"), "",
-               "One panel per task; lines are the mean over seeds"
-               + f"; band: {band_name(band)}"
+        curves = save(learning_curves_figure(scores, refs, style, per_seed), figures, "learning_curves")
+        md += ["## Learning curves", "", image(curves, "learning curves"), "",
+               f"One panel per task ({y_range}); lines are the mean over seeds; band: {band_name(band)}"
                + ("; thin lines are single seeds" if per_seed else "")
-               + ". Open markers with error bars (± std) are published numbers, coloured by agent and shaped by "
-               "source, nudged sideways a little where several share a step.", ""]
-        md += performance_section(perf)
+               + ". Beside each panel, published numbers up to our last step, one column per step they were "
+               "published at: open markers with ± std error bars, coloured by agent and shaped by source (⚠ in the "
+               "key where a source measured otherwise than we do), and a short line of each agent's colour for "
+               "our mean at that step.", ""]
+        md += performance_section(perf, protocol)
         md += aggregates_section(agg, poi)
-        md += ["### Sample efficiency", "", image(sample_efficiency_figure(scores, seed, reps, figures),
-                                                  "IQM against steps"), "",
+        efficiency = save(sample_efficiency_figure(scores, seed, reps, style), figures, "sample_efficiency")
+        profile = save(profile_figure(at_final(scores), seed, reps, style), figures, "performance_profile")
+        md += ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",
                "IQM of return / 1000 at each step where all of an agent's tasks were evaluated.", "",
-               "### Performance profile", "", image(profile_figure(at_final(scores), seed, reps, figures),
-                                                    "performance profile"), "",
+               "### Performance profile", "", image(profile, "performance profile"), "",
                "Fraction of runs (averaged over tasks) whose final score exceeds τ.", ""]
-        temperature = temperature_figure(train, band, figures) if not train.empty else None
+        temperature = temperature_figure(train, style) if not train.empty else None
         if temperature:
-            md += ["## SAC temperature and entropy", "", image(temperature, "alpha and entropy"), "",
-                   "From training episodes. `sac` learns α toward the target entropy −dim(A); `sac-fixed` keeps α "
-                   "fixed and is shown for contrast.", ""]
+            md += ["## SAC temperature and entropy", "",
+                   image(save(temperature, figures, "temperature_entropy"), "alpha and entropy"), "",
+                   "From training episodes; entropy in nats. A learned α is tuned toward the target entropy "
+                   "−dim(A) (dashed)" + ("; `sac-fixed` keeps its α fixed and is shown for contrast"
+                                         if "sac-fixed" in set(train["agent"]) else "") + ".", ""]
         soft_agents = soft_critics(runs)
         for (base, key), members in sweeps(runs).items():
-            path, table = sensitivity(scores, train, members, key, band, figures)
+            fig, table = sensitivity(scores, train, members, key, style)
             written[f"sensitivity_{key}"] = table
-            md += [f"## Sensitivity to {key}", "", image(path, f"sensitivity to {key}"), "",
-                   f"`{base}` at {len(members)} values of {key} ({', '.join(f'{v:g}' for v in sorted(members.values()))}). "
-                   "Solid: the seeds' final evaluation; dashed: each seed's mean over its last "
-                   f"{LAST_EVALS} evaluations. Band: {band_name(band)}."
+            values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))
+            md += [f"## Sensitivity to {key}", "", image(save(fig, figures, f"sensitivity_{key}"),
+                                                         f"sensitivity to {key}"), "",
+                   f"`{base}` at {len(members)} values of {key} ({values_text}). Solid: the seeds' final evaluation; "
+                   f"dashed: each seed's mean over its last {LAST_EVALS} evaluations. Band: {band_name(band)}."
                    + (" The horizontal band is learned-α `sac`'s final return, the dotted line the mean of its "
                       "final α over seeds (train.parquet)." if key == "alpha" else ""), ""]
-        over = overestimation_figure(scores, values, soft_agents, band, figures)
+        over = overestimation_figure(scores, values, soft_agents, style)
         if over:
             missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))
             soft_text = ("Soft critics (SAC; the top row): Q(s0, a0) at a sampled first action against the soft "
@@ -776,7 +1025,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                          "episodes each evaluation plays (`value_episodes`). ") if not values.empty else ""
             plain_text = ("Plain critics (TD3, DDPG): Q(s0, π(s0)) against the discounted return of the deterministic "
                           "evaluation episodes. ") if not scores[~scores["agent"].isin(soft_agents)].empty else ""
-            md += ["## Q overestimation", "", image(over, "overestimation"), "",
+            md += ["## Q estimates against measured returns", "",
+                   image(save(over, figures, "overestimation"), "overestimation"), "",
                    "Each critic against the return it is trained to predict, measured by Monte Carlo on the policy it "
                    f"evaluates. {soft_text}{plain_text}Solid above dashed means the critic overestimates. "
                    f"Band: {band_name(band)}.", ""]
@@ -784,7 +1034,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                 md += [f"No soft-return measurements for {', '.join(missing)} (results made before `values.parquet`): "
                        "their soft critics are not compared with a plain return.", ""]
     if not evals.empty:
-        md += compute_section(runs, evals)
+        written["starts"] = starts_table(runs)
+        md += compute_section(runs, evals, written["starts"])
     md += credits_section()
     for name, table in written.items():
         table.to_csv(tables / f"{name}.csv", index=False)

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from conftest import harness_cmd
+from conftest import cli_main, harness_cmd
 from harness import report, runstate, store
 from harness.cli import app
 
@@ -18,22 +18,32 @@ STEPS = list(range(0, 500_001, 50_000))
 BASE = {("sac", "cartpole-swingup"): 300.0, ("sac", "reacher-easy"): 200.0,
         ("td3", "cartpole-swingup"): 100.0, ("td3", "reacher-easy"): 50.0}
 OFFSET = [0.0, 10.0, 20.0, 100.0]  # per seed; seed 3 is the outlier the IQM drops
+EPISODES = 2  # evaluation episodes per evaluation
+CONFIG = {"steps": 500_000, "gamma": 0.99, "eval_episodes": EPISODES, "action_repeat": 1}
+PROTOCOL = {"eval_episodes": EPISODES, "eval_action": "deterministic (tanh of the mean for SAC)"}
+OURS = report.run_protocol({"config": CONFIG, "protocol": PROTOCOL})
+START = {"time": "2026-01-01T00:00:00+00:00", "git_commit": "0123456789abcdef", "machine": {"cpu": "test cpu"}}
+RESUMED = 300_000  # sac/cartpole-swingup's second start; sac/reacher-easy's seeds 2-3 have only this one on record
 
 
 def episode_return(agent: str, task: str, seed: int, step: int, episode: int) -> float:
-    """Two episodes per evaluation returning +0 and +1, so a seed's score is base + step/1000 + offset + 0.5."""
+    """EPISODES = 2 episodes per evaluation returning +0 and +1: a seed's score is base + step/1000 + offset + 0.5."""
     return BASE[agent, task] + step / 1000 + OFFSET[seed] + episode
 
 
 def make_suite(root: Path) -> Path:
     """sac and td3 on two tasks, 4 seeds; td3/reacher-easy seed 3 is still running at 300k,
-    td3/cartpole-swingup seed 3 has not started, and sac/reacher-easy trained as two groups."""
+    td3/cartpole-swingup seed 3 has not started, and sac/reacher-easy trained as two groups.
+    Only sac's runs record their starts, as old runs did: some of them, or none."""
     for (agent, task) in BASE:
         for seed in range(4):
             run = store.run_dir(root, SUITE, agent, task, seed)
-            meta = {"agent": agent, "task": task, "seed": seed, "config": {"steps": 500_000, "gamma": 0.99}}
+            meta = {"agent": agent, "task": task, "seed": seed, "config": CONFIG, "protocol": PROTOCOL}
             if (agent, task) == ("sac", "reacher-easy"):
                 meta["group_seeds"] = [0, 1] if seed < 2 else [2, 3]
+                meta["starts"] = [{**START, "step": 0 if seed < 2 else RESUMED}]
+            if (agent, task) == ("sac", "cartpole-swingup"):
+                meta["starts"] = [{**START, "step": 0}, {**START, "step": RESUMED}]
             store.write_json(run / "config.json", meta)
             if (agent, task, seed) == ("td3", "cartpole-swingup", 3):
                 runstate.write(run, "pending", 0)
@@ -43,7 +53,7 @@ def make_suite(root: Path) -> Path:
                       "return": episode_return(agent, task, seed, step, ep),
                       "discounted_return": episode_return(agent, task, seed, step, ep) / 10,
                       "q_initial": episode_return(agent, task, seed, step, ep) / 8, "wall_time_s": step / 1e4}
-                     for step in STEPS if step <= last for ep in range(2)]
+                     for step in STEPS if step <= last for ep in range(EPISODES)]
             train = [{"agent": agent, "task": task, "seed": seed, "step": step, "episode": i, "return": 1.0,
                       "length": 1000, "alpha": 0.5 * 0.99 ** i if agent == "sac" else None,
                       "entropy": 1.0 - i / 100 if agent == "sac" else None, "steps_per_s": 100.0}
@@ -97,8 +107,10 @@ def test_published_numbers_sit_beside_ours_at_the_same_step(made):
     ours = [400.5, 410.5, 420.5, 500.5]  # sac/cartpole-swingup at 100k: 300 + 100 + offset + 0.5
     z = (statistics.mean(ours) - 835.0) / np.sqrt(statistics.variance(ours) / 4 + 9.5**2 / 3)
     published = cell(perf, "100k", "sac", "cartpole-swingup")["published"].split("; ")
-    assert f"TD-MPC2 repo: 835.0 ± 9.5 (n=3), z {z:+.1f}" in published
-    assert "pytorch_sac: 828.9 (n=1)" in published  # 1 seed: no z
+    # Each with the fields of its protocol that differ from ours (2 deterministic episodes, action repeat 1).
+    assert (f"TD-MPC2 repo: 835.0 ± 9.5 (n=3), z {z:+.1f} ⚠ protocol: episodes ?, policy ?, action repeat 2"
+            in published)
+    assert "pytorch_sac: 828.9 (n=1) ⚠ protocol: 10 episodes" in published  # 1 seed: no z
     assert "SpinningUp (LQNew)" in cell(perf, "100k", "td3", "cartpole-swingup")["published"]
     assert cell(perf, "final", "sac", "reacher-easy")["published"] == ""  # no reference for reacher-easy
 
@@ -189,15 +201,31 @@ def test_report_says_which_runs_are_unfinished(made):
 def test_compute_table_gives_each_groups_wall_time_and_throughput(made):
     # wall_time_s = step / 1e4, so a group that reached 500k took 50 s; seeds' steps add up.
     text = made[1].read_text()
-    assert "| sac | cartpole-swingup | 4 | 500,000 | 0.01 | 40000 |" in text
-    assert "| td3 | reacher-easy | 4 | 300,000 | 0.01 | 36000 |" in text
-    assert "| td3 | cartpole-swingup | 3 | 500,000 | 0.01 | 30000 |" in text  # seed 3 never started
-    assert "| sac | reacher-easy | 4 | 500,000 | 0.03 | 20000 |" in text  # two groups of 50 s each
+    assert "| sac | cartpole-swingup | 4 | 1 | 500,000 | 0.01 | 40000 |" in text
+    assert "| td3 | reacher-easy | 4 | 1 | 300,000 | 0.01 | 36000 |" in text
+    assert "| td3 | cartpole-swingup | 3 | 1 | 500,000 | 0.01 | 30000 |" in text  # seed 3 never started
+    assert "| sac | reacher-easy | 4 | 2 | 500,000 | 0.03 | 20000 |" in text  # two groups of 50 s each
+
+
+def test_the_starts_table_lists_every_start_and_says_what_was_not_recorded(made):
+    starts = pd.read_csv(made[0] / "tables" / "starts.csv", keep_default_na=False, na_values={"step": [""]},
+                         dtype={"step": "Int64"})
+
+    def of(agent: str, task: str, seeds: str) -> pd.DataFrame:
+        return starts[(starts["agent"] == agent) & (starts["task"] == task) & (starts["seeds"] == seeds)]
+
+    assert of("sac", "cartpole-swingup", "0–3")[["step", "note"]].values.tolist() == [[0, ""], [RESUMED, ""]]
+    assert of("sac", "reacher-easy", "0–1")[["step", "note"]].values.tolist() == [[0, ""]]
+    assert of("sac", "reacher-easy", "2–3")[["step", "note"]].values.tolist() == [
+        [RESUMED, "earlier starts not recorded"]]
+    td3 = of("td3", "reacher-easy", "0–3")
+    assert td3["step"].isna().all() and list(td3["note"]) == ["starts not recorded; the commit is the latest start's"]
 
 
 def test_cli_report_defaults_to_reports_suite(suite, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = CliRunner().invoke(app, ["report", str(suite), "--reps", "50", "--band", "std", "--per-seed"])
+    result = CliRunner().invoke(app, ["report", str(suite), "--reps", "50", "--band", "std", "--per-seed",
+                                      "--ylim", "fixed"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "reports" / SUITE / "report.md").is_file()
 
@@ -216,3 +244,93 @@ def test_the_same_runs_published_twice_count_once():
     assert "SimBa repo" in set(walk["label"])
     keys = ["agent", "task", "env_steps", "mean_return", "std_or_ci", "n_seeds"]
     assert not refs.duplicated(subset=keys).any()
+
+
+def test_a_runs_protocol_names_its_return_axis():
+    assert report.return_label(OURS) == f"return, {EPISODES} deterministic episodes"
+    assert report.return_label(report.run_protocol({})) == "evaluation return"  # nothing on record, nothing claimed
+
+
+def test_protocol_differences_name_what_a_published_row_measured_otherwise():
+    refs = report.reference.load()
+    dreamer = refs[refs["label"] == "DreamerV3 scores"].iloc[0]
+    spinning_up = refs[refs["label"] == "SpinningUp (LQNew)"].iloc[0]
+    ten = {**OURS, "episodes": spinning_up["episodes"]}  # our protocol with SpinningUp's episode count
+    assert report.reference.protocol_differences(dreamer, ten) == [
+        "logged episode", "1 episode", "policy ?", "action repeat ?"]
+    assert report.reference.protocol_differences(spinning_up, ten) == []
+
+
+def test_each_performance_table_says_how_many_comparisons_it_makes(made):
+    # At 100k and at the final 500k alike: sac/cartpole-swingup has a z against TD-MPC2, SimBa and SimbaV2
+    # (pytorch_sac has one seed), td3/cartpole-swingup against SpinningUp; all four measured otherwise.
+    text = made[1].read_text()
+    assert text.count("This table makes 4 comparisons with a z, 4 of them across protocols (⚠).") == 2
+    assert f"about {4 / 20:.1f} of them would still reach |z| ≥ 2 by chance alone" in text
+
+
+FIVE = {"cartpole-swingup": 800.0, "cheetah-run": 300.0, "humanoid-walk": 2.0, "reacher-hard": 500.0,
+        "walker-run": 400.0}  # the top of each task's rising returns
+
+
+def rising(tops: dict[str, float]) -> pd.DataFrame:
+    """sac's and td3's scores, two seeds each, rising from 0 to each task's top (seed 1 a tenth higher) by 100k."""
+    steps = (0, 50_000, 100_000)
+    return pd.DataFrame([{"agent": agent, "task": task, "seed": seed, "step": step,
+                          "return": top * step / steps[-1] * (1 + seed / 10)}
+                         for agent in ("sac", "td3") for task, top in tops.items() for seed in (0, 1)
+                         for step in steps])
+
+
+def style(ylim: str = "task") -> report.Style:
+    return report.Style(report.palette(["sac", "td3"]), "std", ylim, OURS)
+
+
+def test_learning_curves_fill_every_slot_with_a_panel_or_the_key():
+    fig = report.learning_curves_figure(rising(FIVE), report.reference.load(), style(), per_seed=False)
+    drawn = [ax for ax in fig.axes if ax.lines or ax.collections]
+    keys = [ax for ax in fig.axes if ax.get_legend() is not None]
+    assert all(ax.get_visible() for ax in fig.axes)
+    assert len(drawn) == 2 * len(FIVE)  # each task's curves, and the published points beside them
+    assert len(keys) == 1 and not keys[0].axison  # the sixth slot of the 3 × 2 grid holds the key
+    assert set(fig.axes) == set(drawn) | set(keys)
+
+
+def test_the_y_range_is_per_task_or_fixed_and_a_tiny_range_says_so():
+    no_refs = report.reference.load()[:0]
+    tiny = {task for task, top in FIVE.items() if top < report.TINY_SPAN}  # the others span many times more
+    assert tiny == {"humanoid-walk"}
+    for ylim in report.YLIMS:
+        fig = report.learning_curves_figure(rising(FIVE), no_refs, style(ylim), per_seed=False)
+        panels = {ax.get_title().splitlines()[0]: ax for ax in fig.axes if ax.lines}
+        assert set(panels) == set(FIVE)
+        for task, ax in panels.items():
+            assert ax.get_ylabel() == report.return_label(OURS)
+            assert ("our returns span only" in ax.get_title()) == (task in tiny)
+            if ylim == "fixed":
+                assert ax.get_ylim() == report.FIXED_YLIM
+            else:
+                top = ax.get_ylim()[1]
+                assert top < report.FIXED_YLIM[1] and (task not in tiny or top < report.TINY_SPAN)
+
+
+def test_cli_report_rejects_an_unknown_y_range_in_one_line(suite, tmp_path, monkeypatch, capsys):
+    assert cli_main(monkeypatch, "report", str(suite), "--out", str(tmp_path), "--ylim", "wide") == 2
+    assert capsys.readouterr().err.strip() == "harness: error: --ylim must be one of task, fixed, got 'wide'"
+
+
+def test_published_sources_are_keyed_in_their_agents_colours():
+    refs = report.reference.load()
+    shown = refs[(refs["label"] == "SpinningUp (LQNew)") & (refs["task"] == "cartpole-swingup")]
+    agents = report.ordered(shown["agent"].unique())
+    assert len(agents) > 1
+    st = report.Style(report.palette(agents), "ci", "task", OURS)
+    (handle, label), = report.published_entries(shown, ["SpinningUp (LQNew)"], st)
+    assert [marker.get_color() for marker in handle] == [st.color(a) for a in agents]
+    assert "⚠" in label and "episodes" in label  # SpinningUp averages 10 episodes, these runs 2
+
+
+def test_agents_of_one_report_never_share_a_colour():
+    agents = ["sac", "sac.precision-bf16", "sac.precision-fp32", "td3"]
+    colors = report.palette(agents)
+    assert len(set(colors.values())) == len(agents) and colors["sac"] == report.COLORS["sac"]
