@@ -912,39 +912,65 @@ def credits_section() -> list[str]:
             md_table(["label", "source", "licence", *reference.PROTOCOL.values()], rows), ""]
 
 
-def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
-    """Runs and their rows (evals, train, values) from several results folders, as one.
+def arms(runs: pd.DataFrame, directories: list[Path]) -> dict[str, tuple[list[str], list[str]]]:
+    """Agents whose runs meet in two folders with different configurations, renamed in place after the
+    settings that differ (as a sweep names its members: `sac` -> `sac.precision-bf16`, with those
+    settings as its overrides), so that a report over both shows each configuration as an arm of its
+    own, never mixed. Returns each renamed agent's differing keys and its arms' names."""
+    from harness.suite import value_name
 
-    The same run (agent, task, seed) in two folders is refused where their configurations differ,
-    with the difference, as `run` refuses it; where they agree, the first folder's copy is kept."""
-    from harness.scheduler import config_diff
+    def config(row: pd.Series) -> dict:
+        run = store.run_dir(directories[row["folder"]].parent, directories[row["folder"]].name, row["agent"],
+                            row["task"], row["seed"])
+        return (store.read_config(run) or {}).get("config", {})
 
-    seen: dict[tuple, tuple[Path, str | None]] = {}  # run id -> (the folder it was first in, its hash)
-    runs, rows = [], {kind: [] for kind in store.SCHEMAS}
-    for directory in directories:
-        folder = read_runs(directory)
-        fresh = []
-        for agent, task, seed, config_hash in folder[[*RUN_KEYS, "config_hash"]].itertuples(index=False):
-            key = (agent, task, seed)
-            fresh.append(key not in seen)
-            if key not in seen:
-                seen[key] = (directory, config_hash)
-                continue
-            first, first_hash = seen[key]
-            first_run, run = (Path(d) / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}" for d in (first, directory))
-            if first_hash != config_hash:
-                diff = config_diff(*((store.read_config(r) or {}).get("config", {}) for r in (first_run, run)))
-                raise UserError(f"{first_run} and {run} are the same run with different configurations ({diff}); "
-                                "report them apart")
-            warnings.warn(f"{run} is also in {first}: the first copy is used", stacklevel=2)
-        kept = folder[fresh]
-        ids = kept.set_index(RUN_KEYS).index
-        runs.append(kept)
-        for kind in rows:
+    differing: dict[str, set[str]] = {}
+    for (agent, task, seed), g in runs.groupby(RUN_KEYS):
+        if g["config_hash"].nunique() < 2:
+            continue
+        configs = [config(r) for _, r in g.iterrows()]
+        keys = {k for k in set().union(*configs) if len({json.dumps(c.get(k)) for c in configs}) > 1}
+        if not keys:
+            raise UserError(f"{agent}/{task}/seed={seed}: the same configuration under different hashes in "
+                            f"{', '.join(str(directories[i]) for i in g['folder'])}; report them apart")
+        differing.setdefault(agent, set()).update(keys)
+    out = {}
+    for agent, keys in differing.items():
+        mine = runs.index[runs["agent"] == agent]
+        for i in mine:
+            cfg = config(runs.loc[i])
+            settings = {k: cfg.get(k) for k in sorted(keys)}
+            runs.loc[i, "agent"] = agent + "".join(f".{k}-{value_name(v) if k in cfg else 'unset'}"
+                                                   for k, v in settings.items())
+            runs.loc[i, "overrides"] = json.dumps({**json.loads(runs.loc[i, "overrides"]), **settings}, sort_keys=True)
+        out[agent] = (sorted(keys), sorted(set(runs.loc[mine, "agent"])))
+    return out
+
+
+def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame],
+                                          dict[str, tuple[list[str], list[str]]]]:
+    """Runs and their rows (evals, train, values) from several results folders, as one, and the agents
+    renamed into arms (`arms`) because their runs differ in configuration between folders. The same
+    run with the same configuration in two folders is kept once, the first folder's copy."""
+    runs = pd.concat([read_runs(d).assign(folder=i) for i, d in enumerate(directories)], ignore_index=True)
+    original = runs["agent"].copy()
+    renamed = arms(runs, directories)
+    for _, r in runs[runs.duplicated(RUN_KEYS)].iterrows():
+        first = runs.loc[(runs[RUN_KEYS] == r[RUN_KEYS]).all(axis=1), "folder"].iloc[0]
+        warnings.warn(f"{r['agent']}/{r['task']}/seed={r['seed']} in {directories[r['folder']]} is also in "
+                      f"{directories[first]}: the first copy is used", stacklevel=2)
+    keep = ~runs.duplicated(RUN_KEYS)
+    rows = {}
+    for kind in store.SCHEMAS:
+        parts = []
+        for i, directory in enumerate(directories):
+            mine = runs[keep & (runs["folder"] == i)]
+            names = dict(zip(zip(original[mine.index], mine["task"], mine["seed"]), mine["agent"]))
             d = store.load(directory, kind)
-            rows[kind].append(d[d.set_index(RUN_KEYS).index.isin(ids)])
-    return (pd.concat(runs, ignore_index=True),
-            {kind: pd.concat(parts, ignore_index=True) for kind, parts in rows.items()})
+            d = d[d.set_index(RUN_KEYS).index.isin(list(names))]
+            parts.append(d.assign(agent=[names[key] for key in zip(d["agent"], d["task"], d["seed"])]))
+        rows[kind] = pd.concat(parts, ignore_index=True)
+    return runs[keep].drop(columns="folder").reset_index(drop=True), rows, renamed
 
 
 def write_report(directories: Path | list[Path], out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
@@ -958,7 +984,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         raise UserError(f"--reps must be positive, got {reps}")
     directories = [Path(d) for d in (directories if isinstance(directories, list) else [directories])]
     out = Path(out)
-    runs, rows = merge(directories)
+    runs, rows, renamed = merge(directories)
     evals, train, values = rows["evals"], rows["train"], rows["values"]
     figures, tables = out / "figures", out / "tables"
     tables.mkdir(parents=True, exist_ok=True)
@@ -973,6 +999,10 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
           f"Made from {sources} on {now}. Returns: {protocol_text(protocol)} (from the runs' `config.json`); a "
           "seed's score at a step is the mean over its evaluation episodes there.", ""]
     md += runs_section(runs)
+    for agent, (keys, names) in renamed.items():
+        md += [f"`{agent}` ran with other settings of {', '.join(keys)} in one folder than in another, for the same "
+               f"tasks and seeds: each setting is an agent of its own here ({', '.join(f'`{a}`' for a in names)}), "
+               "never mixed with another.", ""]
     if evals.empty:
         md += ["No evaluations have been written yet.", ""]
     else:

@@ -137,7 +137,7 @@ def test_one_report_over_two_folders_with_a_sensitivity_figure(two_folders, tmp_
     assert sorted(runs["agent"].unique()) == ["sac", "sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-1"]
 
 
-def test_the_same_run_with_another_configuration_in_two_folders_is_refused(two_folders, tmp_path):
+def test_the_same_runs_with_another_configuration_in_two_folders_are_arms_of_their_own(two_folders, tmp_path):
     import shutil
 
     from harness import report
@@ -149,5 +149,13 @@ def test_the_same_run_with_another_configuration_in_two_folders_is_refused(two_f
         meta = json.loads(path.read_text())
         meta["config"]["lr"], meta["config_hash"] = 0.001, "changed"
         path.write_text(json.dumps(meta))
-    with pytest.raises(UserError, match=r"same run with different configurations \(lr: 0.0003 -> 0.001\)"):
-        report.write_report([two_folders / "learned" / "study", other], tmp_path / "r", reps=20)
+    out = tmp_path / "r"
+    report.write_report([two_folders / "learned" / "study", other], out, reps=20)
+    arms = ["sac.lr-0.0003", "sac.lr-0.001"]  # named as a sweep of lr would name them
+    runs = pd.read_csv(out / "tables" / "runs.csv")
+    assert sorted(runs["agent"]) == sorted(arms * 2) and set(runs["base_agent"]) == {"sac"}
+    assert sorted(runs["overrides"].unique()) == ['{"lr": 0.0003}', '{"lr": 0.001}']
+    perf = pd.read_csv(out / "tables" / "performance.csv")
+    assert sorted(perf["agent"]) == arms and set(perf["n_seeds"]) == {2}  # each arm's own two seeds
+    text = (out / "report.md").read_text()
+    assert "each setting is an agent of its own here (`sac.lr-0.0003`, `sac.lr-0.001`)" in text
