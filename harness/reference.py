@@ -23,14 +23,27 @@ def load() -> pd.DataFrame:
     with resources.files("harness").joinpath("data/published_returns.csv").open() as f:
         df = pd.read_csv(f, keep_default_na=False, dtype=str)
     df = df[df["agent"] != ""]
-    # One set of runs published twice (SimbaV2's SAC baseline on humanoid-walk is SimBa's runs) is
-    # one piece of evidence: keep the first source, so it is neither plotted nor counted twice.
-    df = df.drop_duplicates(subset=["agent", "task", "env_steps", "mean_return", "std_or_ci", "n_seeds"]).copy()
+    df = df[~republished(df)].copy()
     df["std"] = [float(s.removeprefix("std=")) if s.startswith("std=") else np.nan for s in df["std_or_ci"]]
     df["env_steps"] = df["env_steps"].astype(int)
     df["n_seeds"] = df["n_seeds"].astype(int)
     df["mean_return"] = df["mean_return"].astype(float)
     return df.reset_index(drop=True)
+
+
+def republished(df: pd.DataFrame) -> pd.Series:
+    """Rows of a source whose whole series for an (agent, task) repeats an earlier source's, row for row:
+    one set of runs published twice (SimbaV2's SAC baseline on humanoid-walk is SimBa's runs) is one
+    piece of evidence, neither plotted nor counted twice. Two sources that agree at a single step
+    (TD-MPC2's and pytorch_sac's humanoid-walk at 100k) are not the same runs, and both stay."""
+    keys = ["env_steps", "mean_return", "std_or_ci", "n_seeds"]
+    seen: set[tuple] = set()
+    dropped = pd.Series(False, index=df.index)
+    for (agent, task, _), g in df.groupby(["agent", "task", "label"], sort=False):
+        series = (agent, task, tuple(map(tuple, g[keys].to_numpy())))
+        dropped[g.index] = series in seen
+        seen.add(series)
+    return dropped
 
 
 def protocol_differences(row: pd.Series | dict, ours: dict[str, str]) -> list[str]:

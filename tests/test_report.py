@@ -242,8 +242,10 @@ def test_the_same_runs_published_twice_count_once():
     walk = refs[(refs["agent"] == "sac") & (refs["task"] == "humanoid-walk") & (refs["env_steps"] == 500_000)]
     assert list(walk["mean_return"]).count(185.1) == 1  # SimBa's runs, also shipped as SimbaV2's baseline
     assert "SimBa repo" in set(walk["label"])
-    keys = ["agent", "task", "env_steps", "mean_return", "std_or_ci", "n_seeds"]
-    assert not refs.duplicated(subset=keys).any()
+    assert not report.reference.republished(refs).any()
+    # TD-MPC2's and pytorch_sac's humanoid-walk agree at 100k (1.1 ± 0.3, 3 seeds) but not later: both stay.
+    first = refs[(refs["agent"] == "sac") & (refs["task"] == "humanoid-walk") & (refs["env_steps"] == 100_000)]
+    assert {"TD-MPC2 repo", "pytorch_sac"} <= set(first["label"])
 
 
 def test_a_runs_protocol_names_its_return_axis():
