@@ -1058,8 +1058,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
             md += ["## Q estimates against measured returns", "",
                    image(save(over, figures, "overestimation"), "overestimation"), "",
                    "Each critic against the return it is trained to predict, measured by Monte Carlo on the policy it "
-                   f"evaluates. {soft_text}{plain_text}Solid above dashed means the critic overestimates. "
-                   f"Band: {band_name(band)}.", ""]
+                   f"evaluates. {soft_text}{plain_text}Solid above dashed: the critic's estimate at the first state "
+                   f"is above the return measured from that state. Band: {band_name(band)}.", ""]
             if missing:
                 md += [f"No soft-return measurements for {', '.join(missing)} (results made before `values.parquet`): "
                        "their soft critics are not compared with a plain return.", ""]
