@@ -953,6 +953,11 @@ def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame
     renamed into arms (`arms`) because their runs differ in configuration between folders. The same
     run with the same configuration in two folders is kept once, the first folder's copy."""
     runs = pd.concat([read_runs(d).assign(folder=i) for i, d in enumerate(directories)], ignore_index=True)
+    # A run not started yet has no configuration; where another folder holds it with one, it is
+    # that folder's run, and must not become an arm of its own.
+    known = runs["config_hash"].notna()
+    placeholder = ~known & runs.set_index(RUN_KEYS).index.isin(runs[known].set_index(RUN_KEYS).index)
+    runs = runs[~placeholder].reset_index(drop=True)
     original = runs["agent"].copy()
     renamed = arms(runs, directories)
     for _, r in runs[runs.duplicated(RUN_KEYS)].iterrows():

@@ -159,3 +159,22 @@ def test_the_same_runs_with_another_configuration_in_two_folders_are_arms_of_the
     assert sorted(perf["agent"]) == arms and set(perf["n_seeds"]) == {2}  # each arm's own two seeds
     text = (out / "report.md").read_text()
     assert "each setting is an agent of its own here (`sac.lr-0.0003`, `sac.lr-0.001`)" in text
+
+
+def test_a_run_not_started_in_one_folder_is_not_an_arm(two_folders, tmp_path):
+    import shutil
+
+    from harness import report, runstate
+
+    other = tmp_path / "other" / "study"
+    shutil.copytree(two_folders / "learned" / "study", other)
+    changed = store.run_dir(tmp_path / "other", "study", "sac", "cartpole-swingup", 0)
+    meta = json.loads((changed / "config.json").read_text())
+    meta["config"]["lr"], meta["config_hash"] = 0.001, "changed"
+    (changed / "config.json").write_text(json.dumps(meta))
+    pending = store.run_dir(tmp_path / "other", "study", "sac", "cartpole-swingup", 1)
+    shutil.rmtree(pending)
+    pending.mkdir()
+    runstate.write(pending, "pending", step=0)
+    runs, _, _ = report.merge([two_folders / "learned" / "study", other])
+    assert sorted(runs["agent"]) == ["sac.lr-0.0003", "sac.lr-0.0003", "sac.lr-0.001"]
