@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from agents.nets import LaneMLP, TwinQ, lane_randn, polyak
+from agents.lanes import finite_lanes, lane_state
 from agents.params import SHARED, Param, defaults
 
 PARAMS = {
@@ -159,3 +160,22 @@ class SAC:
         if self.alpha_opt is not None:
             parts["alpha_opt"] = self.alpha_opt
         return parts
+
+    def finite(self) -> torch.Tensor:
+        """`[S]`: whether each seed's actor weights are finite (a diverged critic shows in its loss)."""
+        return finite_lanes(self.actor, len(self.generators))
+
+    def policy_state(self, lane: int) -> dict[str, dict[str, torch.Tensor]]:
+        """Seed `lane`'s actor and critic, for a policy file."""
+        lanes = len(self.generators)
+        return {"actor": lane_state(self.actor, lane, lanes), "critic": lane_state(self.critic, lane, lanes)}
+
+    def load_policy_state(self, state: dict[str, dict[str, torch.Tensor]]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+
+    @torch.no_grad()
+    def explain(self, obs: torch.Tensor, action: torch.Tensor) -> dict[str, torch.Tensor]:
+        """log pi(a|s) of evaluation actions, tanh(mean): the policy's density at its own mode."""
+        mean, log_std = self.actor(obs.unsqueeze(1))
+        return {"log_prob": squashed_log_prob(mean, mean, log_std)[:, 0]}

@@ -1,5 +1,6 @@
 """The `harness` command line: run, list, status."""
 
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -86,7 +87,8 @@ def run(
     suite: Annotated[str, typer.Option(help="suite name (see `harness list`) or path to a TOML file")],
     seeds: Annotated[int | None, typer.Option(help="seeds 0..N-1 (default: the suite's)")] = None,
     seed_list: Annotated[str | None, typer.Option(help="explicit seeds, e.g. 0,3,7")] = None,
-    agents: Annotated[str | None, typer.Option(help="comma-separated subset of the suite's agents")] = None,
+    agents: Annotated[str | None, typer.Option(help="comma-separated agents (default: the suite's); an agent of "
+                                                    "your own as module:Class, see docs/agents.md")] = None,
     tasks: Annotated[str | None, typer.Option(help="comma-separated tasks (any DMC domain-task)")] = None,
     steps: Annotated[int | None, typer.Option(help="environment steps per run, overriding the suite")] = None,
     set_: Annotated[list[str], typer.Option("--set", help="key=value hyperparameter override, repeatable")] = [],
@@ -103,8 +105,7 @@ def run(
     ray_gpus: Annotated[float, typer.Option(help="GPUs per run group under Ray (with --device cuda)")] = 0.0,
 ) -> None:
     """Train every (agent, task, seed) of a suite that is not done yet; resumable."""
-    from agents import AGENTS
-    from harness import scheduler
+    from harness import registry, scheduler
     from harness import suite as suites
     from harness.env import TASKS
 
@@ -113,7 +114,9 @@ def run(
     root = Path(out)
     s = suites.load(suite)
     seed_ids = parse_seeds(seeds, seed_list, s.seeds)
-    agent_names = pick("agent", agents, s.agents, [*AGENTS, *s.variants])
+    if agents is not None:
+        agents = ",".join(s.adopt(name.strip()) for name in agents.split(","))
+    agent_names = pick("agent", agents, s.agents, [*registry.names(), *s.variants])
     task_names = pick("task", tasks, s.tasks, TASKS)
     overrides = parse_sets(set_)
     if steps is not None:
@@ -172,7 +175,7 @@ def run(
 @app.command("list")
 def list_() -> None:
     """Suites, agents and tasks."""
-    from agents import AGENTS
+    from harness import registry
     from harness import suite as suites
     from harness.env import TASKS
 
@@ -184,8 +187,8 @@ def list_() -> None:
             settings = ", ".join(f"{k} = {val!r}" for k, val in v.overrides.items())
             console.print(f"    {variant}: {v.base} with {settings}", soft_wrap=True)
     console.print("[bold]agents[/bold]")
-    for name, spec in AGENTS.items():
-        console.print(f"  {name:10} {spec.description}")
+    for name in registry.names():
+        console.print(f"  {name:10} {registry.lookup(name).description}")
     console.print("[bold]tasks[/bold] (any DeepMind Control domain-task)")
     console.print("  " + ", ".join(TASKS))
 
@@ -312,6 +315,10 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 
 def main() -> None:
     warnings.showwarning = one_line_warning
+    # `--agents my_agent:MySAC` finds my_agent.py in the working directory, as `python -m` would;
+    # appended, so that it never shadows an installed package.
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
     try:
         app()
     except UserError as e:

@@ -8,9 +8,8 @@ import hashlib
 import json
 import tomllib
 
-from agents import AGENTS
 from agents.params import Param
-from harness import seeding
+from harness import registry, seeding
 from harness.errors import UserError, unknown
 
 MAX_STEPS = 100_000_000  # a billion-step run is a typo here, not an experiment
@@ -40,9 +39,11 @@ LOOP_PARAMS = {
 
 def params(agent: str) -> dict[str, Param]:
     """Every key of an agent's runs, with its default and bounds."""
-    if agent not in AGENTS:
-        raise unknown("agent", agent, list(AGENTS))
-    return {**LOOP_PARAMS, **AGENTS[agent].params}
+    own = registry.lookup(agent).params
+    clash = sorted(set(own) & set(LOOP_PARAMS))
+    if clash:
+        raise UserError(f"agent {agent!r}: its PARAMS redefine the loop's {', '.join(clash)}")
+    return {**LOOP_PARAMS, **own}
 
 
 def defaults(agent: str) -> dict:

@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents import AGENTS, AgentSpec
-from harness import checkpoint, policy, runstate, seeding, store
+from agents import AgentSpec
+from agents.protocol import Agent, SoftCritic
+from harness import checkpoint, policy, registry, runstate, seeding, store
 from harness.config import config_hash
 from harness.errors import UserError
 from harness.env import Env
@@ -38,12 +39,12 @@ class GroupSpec:
     config: dict
     root: Path
     device: str = "cpu"
-    base: str = ""  # the registered agent a suite's variant is ("": `agent` itself)
+    base: str = ""  # the agent a suite's variant is ("": `agent` itself)
     overrides: dict = field(default_factory=dict)  # the variant's own settings
 
     @property
-    def registered(self) -> AgentSpec:
-        return AGENTS[self.base or self.agent]
+    def agent_spec(self) -> AgentSpec:
+        return registry.lookup(self.base or self.agent)
 
     @property
     def name(self) -> str:
@@ -80,7 +81,7 @@ def autocast(cfg: dict, device: torch.device) -> contextlib.AbstractContextManag
     return contextlib.nullcontext()
 
 
-def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast, captures: dict | None = None) -> np.ndarray:
+def evaluate(agent: Agent, envs: list[Env], episodes: int, gamma: float, cast, captures: dict | None = None) -> np.ndarray:
     """`[S, episodes, 3]`: return, discounted return and the critic's Q at the first state.
 
     `captures` (lane -> `record.Capture`) record that lane's first episode while it is scored, so
@@ -104,7 +105,7 @@ def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast, captures
                 action_t = agent.act(obs_t, explore=False)
                 if recording:
                     from harness.record import explain
-                    q, log_prob = explain(agent, obs_t, action_t)
+                    series = explain(agent, obs_t, action_t)
             action = action_t.float().cpu().numpy()
             for k, env in enumerate(envs):
                 if done[k]:
@@ -112,7 +113,7 @@ def evaluate(agent, envs: list[Env], episodes: int, gamma: float, cast, captures
                 # A diverged seed's NaN actions are replaced so its environment can finish.
                 act = np.nan_to_num(action[k]).clip(-1, 1)
                 if k in recording:
-                    recording[k].act(act, q[k], None if log_prob is None else log_prob[k])
+                    recording[k].act(act, {name: values[k] for name, values in series.items()})
                 st = env.step(act)
                 if k in recording:
                     recording[k].stepped(st.reward)
@@ -134,7 +135,7 @@ def soft_return(rewards: np.ndarray, log_probs: np.ndarray, alpha: float, gamma:
     return float(discounts @ rewards - alpha * (discounts[1:] @ log_probs[1:]))
 
 
-def measure_soft_values(agent, envs: list[Env], episodes: int, gamma: float, cast) -> np.ndarray:
+def measure_soft_values(agent: SoftCritic, envs: list[Env], episodes: int, gamma: float, cast) -> np.ndarray:
     """`[S, episodes, 5]` for a soft critic: Q(s0, a0) at a sampled a0, the soft return, the return,
     the discounted return and alpha, from episodes of the stochastic policy that critic evaluates."""
     s = len(envs)
@@ -182,13 +183,14 @@ class RunGroup:
                      for s in seeds]
         self.eval_envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
                           for s in seeds]
+        agent_cls = spec.agent_spec.cls
         # The policy a soft critic evaluates plays on envs of its own, so the evaluation's stay as they are.
-        soft = spec.registered.cls.soft_value and cfg["value_episodes"] > 0
+        soft = agent_cls.soft_value and cfg["value_episodes"] > 0
         self.value_envs = [Env(spec.task, seeding.env_random(s, "value_env"), cfg["episode_steps"],
                                cfg["action_repeat"]) for s in seeds] if soft else []
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
-        self.agent = spec.registered.cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim,
-                                            cfg, self.device)
+        self.agent: Agent = agent_cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim, cfg,
+                                      self.device)
         capacity = min(cfg["replay_size"], cfg["steps"] // cfg["action_repeat"])
         self.replay = Replay(seeding.generators(seeds, "replay", self.device), capacity, self.obs_dim,
                              self.act_dim, self.device, cfg["episode_steps"] // cfg["action_repeat"])
@@ -342,15 +344,13 @@ class RunGroup:
                              event=f"seed {self.spec.seeds[lane]} {reason}"))
 
     def check_divergence(self, metrics: dict[str, torch.Tensor]) -> None:
-        """Fail every seed whose episode-mean losses or actor weights are not finite."""
-        finite = torch.ones(self.n, dtype=torch.bool)
+        """Fail every seed whose episode-mean metrics or weights (as the agent tells) are not finite."""
+        finite = self.agent.finite().cpu()
         for value in metrics.values():
             finite &= torch.isfinite(value).cpu()
-        for p in self.agent.actor.parameters():
-            finite &= torch.isfinite(p.detach()).reshape(self.n, -1).all(1).cpu()
         for k in torch.nonzero(~finite).flatten().tolist():
             bad = [name for name, v in metrics.items() if not torch.isfinite(v[k])]
-            self.fail(k, ", ".join(bad) if bad else "actor weights")
+            self.fail(k, ", ".join(bad) if bad else "weights")
 
     def train_loop(self, should_stop: Callable[[], bool]) -> bool:
         """Train to the configured step count; returns False when stopped early (checkpointed)."""
@@ -502,7 +502,7 @@ class RunGroup:
     def save_policies(self) -> None:
         for k, seed in enumerate(self.spec.seeds):
             if k not in self.failed:
-                policy.save(self.spec.run_dir(seed) / "policy" / f"step_{self.step}.pt", self.agent, k, self.n)
+                policy.save(self.spec.run_dir(seed) / "policy" / f"step_{self.step}.pt", self.agent, k)
 
 
 def train_group(spec: GroupSpec, report: Callable[[Progress], None],

@@ -1,4 +1,4 @@
-"""Saved policies: one seed's actor and critic, cut out of its run group's stacked weights.
+"""Saved policies: one seed's weights out of its run group's agent, as the agent gives them.
 
 A run keeps `policy/step_<N>.pt` files (checkpoint format: checksummed, weights only) that load
 into a single-seed agent of the run's configuration, for recordings and later inspection.
@@ -8,26 +8,14 @@ from pathlib import Path
 
 import torch
 
-from agents import AGENTS
-from harness import checkpoint, config, seeding, store
+from agents.protocol import Agent
+from harness import checkpoint, config, registry, seeding, store
 from harness.env import Env
 from harness.errors import UserError
 
 
-def lane_slice(state: dict[str, torch.Tensor], lane: int, lanes: int) -> dict[str, torch.Tensor]:
-    """One seed's share of a stacked state dict: every tensor's first dimension is S * m."""
-    out = {}
-    for key, value in state.items():
-        m = value.shape[0] // lanes
-        out[key] = value[lane * m:(lane + 1) * m].clone()
-    return out
-
-
-def save(path: Path, agent, lane: int, lanes: int) -> None:
-    checkpoint.write_file(path, {
-        "actor": lane_slice(agent.actor.state_dict(), lane, lanes),
-        "critic": lane_slice(agent.critic.state_dict(), lane, lanes),
-    })
+def save(path: Path, agent: Agent, lane: int) -> None:
+    checkpoint.write_file(path, agent.policy_state(lane))
 
 
 def steps(run: Path) -> list[int]:
@@ -35,7 +23,7 @@ def steps(run: Path) -> list[int]:
     return sorted(int(p.stem.removeprefix("step_")) for p in (run / "policy").glob("step_*.pt"))
 
 
-def load(run: Path, step: int | None = None, device: str = "cpu"):
+def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent, int]:
     """A single-seed agent holding the policy a run saved at `step` (default: the latest)."""
     meta = store.read_config(run)
     saved = steps(run)
@@ -53,10 +41,9 @@ def load(run: Path, step: int | None = None, device: str = "cpu"):
     try:
         env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
         seeds = [meta["seed"]]  # unused generators: the weights are loaded, the policy acts deterministically
-        agent = AGENTS[base].cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
+        agent = registry.lookup(base).cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
                                           torch.device(device))
-        agent.actor.load_state_dict(state["actor"])
-        agent.critic.load_state_dict(state["critic"])
+        agent.load_policy_state(state)
     except (KeyError, TypeError, RuntimeError) as e:
         raise UserError(f"{run / 'policy' / f'step_{step}.pt'} does not fit {where}: {e}".splitlines()[0]) from None
     return agent, step

@@ -7,7 +7,8 @@ Entities of one agent, under a prefix that is the agent's name (so agents compar
                                       (tasks move targets between episodes by moving geoms)
     <agent>/camera                    JPEG frames of the task's camera 0, at about CAMERA_FPS
     <agent>/action                    Scalars, one per actuator, at the step the action is taken
-    <agent>/q, <agent>/log_prob       the critic's Q(s, a) and, for SAC, log pi(a|s) of that action
+    <agent>/q                         the critic's Q(s, a) of the action taken
+    <agent>/<series>                  the agent's own per-step series (`explain`: SAC's log_prob)
     <agent>/reward, <agent>/return    Scalars at the step the reward arrives (one row per step)
 
 Timelines: `step` counts control steps from the recording's start (episode k starts at step
@@ -29,7 +30,7 @@ import rerun.blueprint as rrb
 import torch
 from PIL import Image
 
-from agents.sac import SAC, squashed_log_prob
+from agents.protocol import Agent
 from harness import policy, seeding, store
 from harness.env import Env, split_task
 from harness.errors import UserError, unknown
@@ -60,8 +61,7 @@ class Rollout:
     quaternions: list[np.ndarray] = field(default_factory=list)  # [bodies, 4], xyzw, per state
     action_steps: list[int] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
-    q: list[float] = field(default_factory=list)
-    log_prob: list[float] = field(default_factory=list)          # empty for agents without one
+    series: dict[str, list[float]] = field(default_factory=dict)  # "q" and the agent's `explain`, per action
     reward_steps: list[int] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
     returns: list[float] = field(default_factory=list)
@@ -198,17 +198,10 @@ def rendering_error(env: Env) -> str | None:
 
 
 @torch.no_grad()
-def explain(agent, obs: torch.Tensor, action: torch.Tensor) -> tuple[np.ndarray, np.ndarray | None]:
-    """Per lane, the critic's Q of `action` and, for SAC, the log-probability of that action.
-
-    The recorded actions are evaluation actions, tanh(mean) for SAC, so the log-probability is
-    the policy's density at its own mode.
-    """
-    q = agent.q_value(obs, action).float().cpu().numpy()
-    if not isinstance(agent, SAC):
-        return q, None
-    mean, log_std = agent.actor(obs.unsqueeze(1))
-    return q, squashed_log_prob(mean, mean, log_std)[:, 0].float().cpu().numpy()
+def explain(agent: Agent, obs: torch.Tensor, action: torch.Tensor) -> dict[str, np.ndarray]:
+    """Per lane, the series a recording shows of evaluation actions: the critic's Q and the agent's own."""
+    series = {"q": agent.q_value(obs, action), **agent.explain(obs, action)}
+    return {name: values.float().cpu().numpy() for name, values in series.items()}
 
 
 def _guarded(method):
@@ -260,13 +253,12 @@ class Capture:
         self._keep_state(self.start)
 
     @_guarded
-    def act(self, action: np.ndarray, q: float, log_prob: float | None) -> None:
+    def act(self, action: np.ndarray, series: dict[str, float]) -> None:
         out = self.rollout
         out.action_steps.append(self.start + self.env.t)
         out.actions.append(np.asarray(action, dtype=np.float32))
-        out.q.append(float(q))
-        if log_prob is not None:
-            out.log_prob.append(float(log_prob))
+        for name, value in series.items():
+            out.series.setdefault(name, []).append(float(value))
 
     @_guarded
     def stepped(self, reward: float) -> None:
@@ -279,7 +271,7 @@ class Capture:
         self._keep_state(self.start + self.env.t)
 
 
-def play(agent, env: Env, name: str, episodes: int, stride: int, camera: bool, lane: int = 0,
+def play(agent: Agent, env: Env, name: str, episodes: int, stride: int, camera: bool, lane: int = 0,
          lanes: int = 1) -> Rollout:
     """Run `episodes` evaluation episodes of lane `lane` (every one of the agent's `lanes` seeds sees
     the observation; only lane `lane` acts), keeping everything a recording shows."""
@@ -290,9 +282,9 @@ def play(agent, env: Env, name: str, episodes: int, stride: int, camera: bool, l
         while True:
             o = torch.as_tensor(obs, device=agent.device).repeat(lanes, 1)
             action = agent.act(o, explore=False)
-            q, log_prob = explain(agent, o, action)
+            series = explain(agent, o, action)
             action = action[lane].float().cpu().numpy()
-            capture.act(action, q[lane], None if log_prob is None else log_prob[lane])
+            capture.act(action, {name: values[lane] for name, values in series.items()})
             st = env.step(action)
             capture.stepped(st.reward)
             obs = st.obs
@@ -327,15 +319,14 @@ def log_rollout(rec: rr.RecordingStream, rollout: Rollout, env: Env) -> None:
     names = [model.actuator(k).name or f"actuator_{k}" for k in range(env.act_dim)]
     rec.log(f"{p}/action", rr.SeriesLines(names=names), static=True)
     send(f"{p}/action", rollout.action_steps, rr.Scalars.columns(scalars=np.stack(rollout.actions)))
-    send(f"{p}/q", rollout.action_steps, rr.Scalars.columns(scalars=rollout.q))
-    if rollout.log_prob:
-        send(f"{p}/log_prob", rollout.action_steps, rr.Scalars.columns(scalars=rollout.log_prob))
+    for name, values in rollout.series.items():
+        send(f"{p}/{name}", rollout.action_steps, rr.Scalars.columns(scalars=values))
     send(f"{p}/reward", rollout.reward_steps, rr.Scalars.columns(scalars=rollout.rewards))
     send(f"{p}/return", rollout.reward_steps, rr.Scalars.columns(scalars=rollout.returns))
     rec.log(f"{p}/about", rr.TextDocument(rollout.about), static=True)
 
 
-def blueprint(names: list[str], camera: bool, log_prob: bool) -> rrb.Blueprint:
+def blueprint(names: list[str], camera: bool, series: list[str]) -> rrb.Blueprint:
     """Per agent a column of its 3D scene over its camera; the plots of all agents on the right."""
     columns = []
     for n in names:
@@ -344,9 +335,8 @@ def blueprint(names: list[str], camera: bool, log_prob: bool) -> rrb.Blueprint:
         if camera:
             views.append(rrb.Spatial2DView(origin=f"/{n}/camera", name=f"{n}: camera"))
         columns.append(rrb.Vertical(*views))
-    plots = [("return", "return"), ("reward", "reward"), ("action", "actions"), ("q", "Q estimate")]
-    if log_prob:
-        plots.append(("log_prob", "log pi(a|s)"))
+    plots = [("return", "return"), ("reward", "reward"), ("action", "actions"),
+             *((name, "Q estimate" if name == "q" else name) for name in series)]
     charts = rrb.Vertical(*(rrb.TimeSeriesView(name=title, contents=[f"/{n}/{leaf}" for n in names])
                             for leaf, title in plots))
     return rrb.Blueprint(rrb.Horizontal(*columns, charts), rrb.TimePanel(timeline="sim_time"))
@@ -355,7 +345,8 @@ def blueprint(names: list[str], camera: bool, log_prob: bool) -> rrb.Blueprint:
 def write(path: Path, rollouts: list[tuple[Rollout, Env]], application_id: str, recording_id: str,
           camera: bool) -> None:
     """Write played rollouts (each with the env that played it) into one .rrd file, atomically."""
-    bp = blueprint([r.name for r, _ in rollouts], camera, any(r.log_prob for r, _ in rollouts))
+    series = list(dict.fromkeys(name for r, _ in rollouts for name in r.series))
+    bp = blueprint([r.name for r, _ in rollouts], camera, series)
 
     def write_to(tmp: str) -> None:
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
@@ -377,7 +368,7 @@ def camera_available(env: Env) -> bool:
     return error is None
 
 
-def record_rollouts(players: dict[str, tuple[object, Env]], path: Path, application_id: str, recording_id: str,
+def record_rollouts(players: dict[str, tuple[Agent, Env]], path: Path, application_id: str, recording_id: str,
                     episodes: int = 1, lane: int = 0, lanes: int = 1) -> Summary:
     """Play fresh episodes of each named (agent, env) pair and record them into one .rrd file.
 
@@ -399,7 +390,7 @@ def record_rollouts(players: dict[str, tuple[object, Env]], path: Path, applicat
                    time.perf_counter() - began)
 
 
-def record_rollout(agent, env: Env, path: Path, application_id: str, recording_id: str, episodes: int = 1,
+def record_rollout(agent: Agent, env: Env, path: Path, application_id: str, recording_id: str, episodes: int = 1,
                    name: str = "agent", lane: int = 0, lanes: int = 1) -> Summary:
     """Record fresh evaluation episodes of lane `lane` of an agent of `lanes` seeds in `env`, under prefix `name`."""
     return record_rollouts({name: (agent, env)}, path, application_id, recording_id, episodes, lane, lanes)
@@ -415,15 +406,15 @@ def parse_step(step: str) -> int | None:
         raise UserError(f"--step must be 'latest' or a step number, got {step!r}") from None
 
 
-def load_player(run: Path, step: int | None) -> tuple[object, Env, dict, int]:
+def load_player(run: Path, step: int | None) -> tuple[Agent, Env, dict, int]:
     """A run's saved policy and an env of the seed's own recording stream, with config and step.
 
     The episodes it plays are new ones, not those the run scored (the file says so).
     """
     agent, step = policy.load(run, step)
     meta = store.read_config(run)
-    env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), agent.cfg["episode_steps"],
-              agent.cfg["action_repeat"])
+    cfg = meta["config"]
+    env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
     return agent, env, meta, step
 
 

@@ -455,10 +455,17 @@ def temperature_figure(train: pd.DataFrame, band: str, figures: Path) -> str | N
 
 def soft_critics(runs: pd.DataFrame) -> set[str]:
     """The agents whose critic learns a soft value (SAC's, and variants of it): they are compared
-    with soft returns, never with plain ones."""
-    from agents import AGENTS
+    with soft returns, never with plain ones. An agent whose code is not here is taken as plain."""
+    from harness import registry
 
-    return {a for a, base in zip(runs["agent"], runs["base_agent"]) if base in AGENTS and AGENTS[base].cls.soft_value}
+    soft = set()
+    for agent, base in runs[["agent", "base_agent"]].drop_duplicates().itertuples(index=False):
+        try:
+            if registry.lookup(base).cls.soft_value:
+                soft.add(agent)
+        except UserError as e:
+            warnings.warn(f"{e}; its critic is compared with the plain discounted return", stacklevel=2)
+    return soft
 
 
 def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agents: set[str], band: str,

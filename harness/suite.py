@@ -1,6 +1,6 @@
 """Suites: TOML files naming agents, tasks, seeds and the settings that override defaults.
 
-    agents = ["sac", "td3"]
+    agents = ["sac", "td3"]     # or an agent of your own: "my_module:MyAgent" (docs/agents.md)
     tasks = ["cartpole-swingup"]
     seeds = 5
     [settings]                  # every run
@@ -16,6 +16,9 @@ agents, `--agents` names it, and its results go under its name. A sweep member's
 base and its values, e.g. `sac-fixed.alpha-0.01` (`.lr-0.001` added per further key). Layers,
 later winning: [settings], [task.*], the variant's overrides, [agent.*], [agent.*.task.*], then
 `--steps` and `--set` on the command line.
+
+An agent named `module:Class` is a variant of that class without overrides, named `module.Class`:
+a results folder or a recording's entity path cannot hold ':'.
 """
 
 import itertools
@@ -24,7 +27,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agents import AGENTS
+from harness import registry
 from harness.config import resolve
 from harness.env import TASKS
 from harness.errors import UserError, unknown
@@ -39,7 +42,7 @@ TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agen
 class Variant:
     """A registered agent with some of its keys set otherwise."""
 
-    base: str
+    base: str  # an agent's name, as `registry.lookup` takes it
     overrides: dict
 
 
@@ -58,8 +61,12 @@ class Suite:
     sweeps: dict[str, list[str]] = field(default_factory=dict)  # sweep name -> its members' names
 
     def base(self, agent: str) -> str:
-        """The registered agent an agent of this suite is (itself, or a variant's base)."""
+        """The agent an agent of this suite is built as (itself, or a variant's base)."""
         return self.variants[agent].base if agent in self.variants else agent
+
+    def adopt(self, agent: str) -> str:
+        """The name `agent` runs under in this suite; a `module:Class` joins its variants."""
+        return _adopt(agent, self.variants)
 
     def overrides(self, agent: str) -> dict:
         return dict(self.variants[agent].overrides) if agent in self.variants else {}
@@ -78,6 +85,17 @@ class Suite:
             ("the command line", overrides or {}),
         ]
         return resolve(self.base(agent), layers)
+
+
+def run_name(agent: str) -> str:
+    """The name an agent's results go under: `module:Class` as `module.Class`, any other as itself."""
+    return agent.replace(":", ".")
+
+
+def _adopt(agent: str, variants: dict[str, Variant]) -> str:
+    if ":" in agent:
+        variants.setdefault(run_name(agent), Variant(agent, {}))
+    return run_name(agent)
 
 
 def available() -> list[str]:
@@ -118,12 +136,12 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
     def add(name: str, base: object, overrides: dict, table: str) -> None:
         if not isinstance(base, str):
             raise UserError(f"{where} {table}: base must name an agent, e.g. base = \"sac-fixed\"")
-        if base not in AGENTS:
-            raise unknown(f"base agent in {where} {table}:", base, list(AGENTS))
+        if ":" not in base and base not in registry.names():
+            raise unknown(f"base agent in {where} {table}:", base, registry.names())
         if not NAME.fullmatch(name) or "=" in name:
             raise UserError(f"{where} {table}: the name {name!r} must be letters, digits, '-', '_' or '.' "
                             "(it names the results folder)")
-        if name in AGENTS or name in variants:
+        if name in registry.names() or name in variants:
             raise UserError(f"{where} {table}: {name!r} is already an agent of this suite")
         variants[name] = Variant(base, overrides)
 
@@ -143,7 +161,7 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
                 raise UserError(f"{where} [sweep.{name}]: {key} lists a value twice")
         sweeps[name] = []
         for combo in itertools.product(*([(k, v) for v in vs] for k, vs in table.items())):
-            member = f"{base}" + "".join(f".{k}-{value_name(v)}" for k, v in combo)
+            member = run_name(str(base)) + "".join(f".{k}-{value_name(v)}" for k, v in combo)
             add(member, base, dict(combo), f"[sweep.{name}]")
             sweeps[name].append(member)
     return variants, sweeps
@@ -151,7 +169,9 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
 
 def _agents(names: object, variants: dict[str, Variant], where: str) -> list[str]:
     """The suite's `agents`, then every variant not named there: a defined variant always runs."""
-    listed = [] if names is None and variants else _names("agent", names, [*AGENTS, *variants], where)
+    if isinstance(names, list):
+        names = [_adopt(n, variants) if isinstance(n, str) else n for n in names]
+    listed = [] if names is None and variants else _names("agent", names, [*registry.names(), *variants], where)
     return listed + [v for v in variants if v not in listed]
 
 
@@ -183,8 +203,9 @@ def load(name_or_path: str) -> Suite:
         _names("task", [task], TASKS, f"{path.name} [task]")
         _table(table, f"{path.name} [task.{task}]")
     variants, sweeps = _variants(raw, path.name)
+    agents = _agents(raw.get("agents"), variants, path.name)
     for agent, table in agent_settings.items():
-        _names("agent", [agent], [*AGENTS, *variants], f"{path.name} [agent]")
+        _names("agent", [agent], [*registry.names(), *variants], f"{path.name} [agent]")
         for task, inner in _table(_table(table, f"{path.name} [agent.{agent}]").get("task", {}),
                                   f"{path.name} [agent.{agent}.task]").items():
             _names("task", [task], TASKS, f"{path.name} [agent.{agent}.task]")
@@ -192,7 +213,7 @@ def load(name_or_path: str) -> Suite:
     suite = Suite(
         name=path.stem,
         path=path,
-        agents=_agents(raw.get("agents"), variants, path.name),
+        agents=agents,
         tasks=_names("task", raw.get("tasks"), TASKS, path.name),
         seeds=seeds,
         description=str(raw.get("description", "")),

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from agents import AGENTS
 from conftest import cli_main
-from harness import config, policy, record
+from harness import config, record
 from harness.env import Env
 from harness.seeding import agent_streams
 
@@ -201,14 +201,14 @@ def test_a_lane_of_a_group_agent_plays_as_its_saved_policy(name):
     cfg = {**config.defaults(name), "hidden": 32}
     group = AGENTS[name].cls(*agent_streams([4, 5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
     alone = AGENTS[name].cls(*agent_streams([5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
-    alone.actor.load_state_dict(policy.lane_slice(group.actor.state_dict(), 1, 2))
-    alone.critic.load_state_dict(policy.lane_slice(group.critic.state_dict(), 1, 2))
+    alone.load_policy_state(group.policy_state(1))
     a = record.play(group, Env("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False, lane=1, lanes=2)
     b = record.play(alone, Env("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False)
     np.testing.assert_allclose(np.stack(a.actions), np.stack(b.actions), atol=1e-6)
-    np.testing.assert_allclose(a.q, b.q, atol=1e-5)
-    np.testing.assert_allclose(a.log_prob, b.log_prob, atol=1e-4)
-    assert len(a.log_prob) == (10 if name == "sac" else 0)
+    assert list(a.series) == list(b.series) == (["q", "log_prob"] if name == "sac" else ["q"])
+    for series in a.series:
+        np.testing.assert_allclose(a.series[series], b.series[series], atol=1e-5 if series == "q" else 1e-4)
+    assert len(a.series["q"]) == 10
 
 
 def test_height_field_is_a_mesh():

@@ -1,0 +1,78 @@
+"""The agent interface: everything the training loop, checkpoints, policy files and recordings ask
+of an agent, so that the harness never reaches inside one.
+
+An agent holds the S seeds (lanes) of a run group, trained together: every tensor it takes or
+returns has a leading seed dimension, and lane k's numbers never depend on another lane's.
+agents/sac.py implements it in full; docs/agents.md walks through writing an agent of your own.
+"""
+
+from typing import ClassVar, Protocol
+
+import torch
+
+
+class Agent(Protocol):
+    # True where the critic learns a soft value (future entropy bonuses included): the agent is
+    # then also a `SoftCritic`, and the loop measures the soft return that critic predicts.
+    soft_value: ClassVar[bool]
+    device: torch.device  # where observations go before `act`
+
+    def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
+                 cfg: dict, device: torch.device) -> None:
+        """`init[k]` draws seed k's initial weights and `noise[k]` its policy noise; `cfg` is the run's
+        resolved configuration: the loop's keys and the agent's `PARAMS`."""
+
+    def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:
+        """Actions in [-1, 1], `[S, A]` for observations `[S, obs]`; `explore=False` is the policy
+        that evaluations score."""
+
+    def q_value(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """The critic's Q(obs, act), `[S]`: evaluations set it beside the return it predicts."""
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One learning step on a replay batch (`obs`, `action`, `reward`, `next_obs`, `not_done`,
+        each `[S, B, ...]`); returns metrics `[S]` by name, which train.parquet keeps as episode means."""
+
+    def parts(self) -> dict[str, object]:
+        """Everything a checkpoint must hold to resume exactly: modules, optimizers, tensors and lists
+        of generators, by name, restored in place."""
+
+    def finite(self) -> torch.Tensor:
+        """`[S]` booleans: whether each seed's weights are finite. A seed whose weights are not is
+        failed as diverged."""
+
+    def policy_state(self, lane: int) -> dict[str, dict[str, torch.Tensor]]:
+        """Seed `lane`'s weights as plain tensors, for a policy file: what `load_policy_state` of a
+        one-seed agent of the same configuration reads back to act as that seed."""
+
+    def load_policy_state(self, state: dict[str, dict[str, torch.Tensor]]) -> None:
+        """Load what `policy_state` gave (into a one-seed agent); raises KeyError or RuntimeError
+        where it does not fit."""
+
+    def explain(self, obs: torch.Tensor, action: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Series a recording plots per step beside Q, each `[S]`, for evaluation actions `[S, A]`
+        (SAC's log_prob, log pi(a|s)); `{}` where the agent has none. A name is the series' entity
+        name, beside the recording's own q, action, reward, return, camera, scene and about."""
+
+
+class SoftCritic(Agent, Protocol):
+    """An agent whose critic learns a soft value: the loop measures the soft return it predicts on
+    episodes of the stochastic policy."""
+
+    def sample_with_log_prob(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A policy sample per seed and its log-probability: `[S, A]` and `[S]` for `[S, obs]`."""
+
+    def temperature(self) -> torch.Tensor:
+        """The entropy bonus' weight alpha per seed, `[S]`."""
+
+
+def _methods(protocol: type) -> list[str]:
+    return [name for name, value in vars(protocol).items() if callable(value) and not name.startswith("_")]
+
+
+def missing(cls: type) -> list[str]:
+    """What `cls` lacks of the interface (its methods, and `soft_value`; a soft critic's two more)."""
+    soft = getattr(cls, "soft_value", None)
+    wanted = _methods(Agent) + (_methods(SoftCritic) if soft is True else [])
+    lacks = [name for name in wanted if not callable(getattr(cls, name, None))]
+    return lacks + ([] if isinstance(soft, bool) else ["soft_value (True or False)"])

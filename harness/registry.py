@@ -1,0 +1,73 @@
+"""Which agent a name means. Every part of the harness that takes an agent's name asks here.
+
+A name is one of
+- a key of `agents.AGENTS` (sac, sac-fixed, td3, ddpg);
+- a name an installed package registers in the `harness.agents` entry point group, e.g. in its
+  pyproject.toml: `[project.entry-points."harness.agents"]` then `my-sac = "my_pkg.agent:MySAC"`;
+- `module:Class`, a class in a module of your own (the command line also looks for the module
+  in its working directory).
+
+An agent from outside `agents/` is a class that satisfies `agents.protocol.Agent` and declares
+its hyperparameters as a class attribute `PARAMS`, a dict of `agents.params.Param` that holds
+`gamma` (evaluations discount with it); the first line of its docstring describes it.
+"""
+
+import importlib
+import importlib.metadata
+
+from agents import AGENTS, AgentSpec
+from agents.params import Param
+from agents.protocol import missing
+from harness.errors import UserError, unknown
+
+ENTRY_POINTS = "harness.agents"
+GUIDE = "see docs/agents.md"
+
+
+def entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINTS)}
+
+
+def names() -> list[str]:
+    """The agents known by a plain name: registered here and by installed packages."""
+    return [*AGENTS, *(name for name in entry_points() if name not in AGENTS)]
+
+
+def lookup(name: str) -> AgentSpec:
+    """The agent `name` means, or a UserError that says in one line why there is none."""
+    if name in AGENTS:
+        return AGENTS[name]
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        if not module or not attr:
+            raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
+        try:
+            found = getattr(importlib.import_module(module), attr)
+        except ImportError as e:
+            raise UserError(f"agent {name!r}: cannot import {module}: {e}") from None
+        except AttributeError:
+            raise UserError(f"agent {name!r}: module {module} has no {attr!r}") from None
+        return outside(name, found)
+    points = entry_points()
+    if name in points:
+        try:
+            return outside(name, points[name].load())
+        except (ImportError, AttributeError) as e:
+            raise UserError(f"agent {name!r}: cannot load its entry point {points[name].value}: {e}") from None
+    raise unknown("agent", name, names())
+
+
+def outside(name: str, cls: object) -> AgentSpec:
+    """The spec of an agent class from outside `agents/`, checked against the interface."""
+    if not isinstance(cls, type):
+        raise UserError(f"agent {name!r} is a {type(cls).__name__}, not a class; {GUIDE}")
+    lacks = missing(cls)
+    if lacks:
+        raise UserError(f"agent {name!r} lacks {', '.join(lacks)} of the agent interface; {GUIDE}")
+    params = getattr(cls, "PARAMS", None)
+    if not isinstance(params, dict) or not all(isinstance(k, str) and isinstance(p, Param) for k, p in params.items()):
+        raise UserError(f"agent {name!r}: PARAMS must be a dict of agents.params.Param by key; {GUIDE}")
+    if "gamma" not in params:
+        raise UserError(f"agent {name!r}: PARAMS must hold gamma, the discount evaluations use; {GUIDE}")
+    description = (cls.__doc__ or "").strip().split("\n")[0] or name
+    return AgentSpec(cls, params, description)
