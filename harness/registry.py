@@ -65,6 +65,9 @@ def outside(name: str, cls: object) -> AgentSpec:
     if lacks:
         raise UserError(f"agent {name!r} lacks {', '.join(lacks)} of the agent interface; {GUIDE}")
     params = getattr(cls, "PARAMS", None)
+    if params is None:
+        raise UserError(f"agent {name!r} declares no hyperparameters: give it PARAMS, a dict of "
+                        f"agents.params.Param; {GUIDE}")
     if not isinstance(params, dict) or not all(isinstance(k, str) and isinstance(p, Param) for k, p in params.items()):
         raise UserError(f"agent {name!r}: PARAMS must be a dict of agents.params.Param by key; {GUIDE}")
     if "gamma" not in params:
