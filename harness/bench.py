@@ -27,13 +27,23 @@ def ours(task: str, seeds: int, steps: int, precision: str, root: Path) -> dict:
         "steps": INIT + steps, "init_steps": INIT, "eval_every": INIT + steps, "eval_episodes": 1,
         "replay_size": INIT + steps, "precision": precision, "record": False})])
     group = RunGroup(GroupSpec("bench", "sac", task, list(range(seeds)), cfg, root), lambda p: None)
+    update, update_seconds = group.agent.update, 0.0
+
+    def timed_update(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        nonlocal update_seconds
+        began = time.perf_counter()
+        metrics = update(batch)
+        update_seconds += time.perf_counter() - began
+        return metrics
+
+    group.agent.update = timed_update  # timed from here: the loop itself keeps no timings
     group.train_loop(lambda: False)
     timed = [row for row in group.train[0] if row["step"] > INIT]
     per_seed = float(np.mean([row["steps_per_s"] for row in timed]))
     loop_seconds = sum(row["length"] / row["steps_per_s"] for row in timed)
     updates = steps * cfg["updates_per_step"]
-    return {"steps_per_s": per_seed * seeds, "update_ms": group.update_seconds / updates * 1e3,
-            "overhead": 1.0 - group.update_seconds / loop_seconds}
+    return {"steps_per_s": per_seed * seeds, "update_ms": update_seconds / updates * 1e3,
+            "overhead": 1.0 - update_seconds / loop_seconds}
 
 
 def sb3(task: str, steps: int) -> float:

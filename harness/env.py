@@ -83,6 +83,12 @@ class Env:
         truncated = not terminal and self.t >= self.episode_steps
         return Step(self._flat(ts.observation), reward, terminal, truncated)
 
+    def idle(self) -> bool:
+        """Let a step's time pass without simulating (a diverged seed keeps its place in its group's
+        lockstep); returns whether the episode's time is up."""
+        self.t += self.action_repeat
+        return self.t >= self.episode_steps
+
     def rng_state(self) -> list:
         """State of the task's random generator: at an episode boundary it is all the env holds.
 

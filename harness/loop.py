@@ -170,6 +170,48 @@ def measure_soft_values(agent: SoftCritic, envs: list[Env], episodes: int, gamma
     return out
 
 
+class EpisodeStats:
+    """Each seed's episode so far: return, length, start time, and sums of the updates' metrics."""
+
+    def __init__(self, n: int, device: torch.device) -> None:
+        self.n, self.device = n, device
+        self.ret, self.length = np.zeros(n), np.zeros(n, dtype=np.int64)
+        self.start = np.full(n, time.perf_counter())
+        self.sums: dict[str, torch.Tensor] = {}
+        self.counts: dict[str, torch.Tensor] = {}
+
+    def begin(self, k: int) -> None:
+        self.ret[k], self.length[k], self.start[k] = 0.0, 0, time.perf_counter()
+        for key in self.sums:
+            self.sums[key][k], self.counts[key][k] = 0.0, 0.0
+
+    def stepped(self, reward: np.ndarray, repeat: int) -> None:
+        self.ret += reward
+        self.length += repeat
+
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
+        """One update's metrics, `[S]` each; a metric some updates leave out (TD3's delayed actor
+        loss) is the mean over the updates that give it."""
+        for key, value in metrics.items():
+            if key not in self.sums:
+                self.sums[key] = torch.zeros(self.n, device=self.device)
+                self.counts[key] = torch.zeros(self.n, device=self.device)
+            self.sums[key] += value.float()
+            self.counts[key] += 1
+
+    def means(self) -> dict[str, torch.Tensor]:
+        return {key: self.sums[key] / self.counts[key].clamp(min=1) for key in self.sums}
+
+    def row(self, k: int, means: dict[str, torch.Tensor]) -> dict:
+        """Seed k's episode as train.parquet keeps it; a metric without updates in it is left out."""
+        row = {"return": float(self.ret[k]), "length": int(self.length[k]),
+               "steps_per_s": float(self.length[k] / max(time.perf_counter() - self.start[k], 1e-9))}
+        for key in self.sums:
+            if self.counts[key][k] > 0:
+                row[key] = float(means[key][k])
+        return row
+
+
 class RunGroup:
     """The state of a training run group, with everything a checkpoint needs in one place."""
 
@@ -205,7 +247,13 @@ class RunGroup:
         self.failed: dict[int, dict] = {}  # lane -> {"step", "reason"}
         self.elapsed = 0.0
         self.t0 = time.perf_counter()
-        self.update_seconds = 0.0  # inside agent.update, for `harness bench`'s overhead figure
+        # Between steps of the loop: each seed's observation, whether its episode has ended, and the
+        # episode so far. A checkpoint is taken where every episode has ended, so it needs none of them.
+        self.obs = np.zeros((self.n, self.obs_dim), dtype=np.float32)
+        self.ended = np.ones(self.n, dtype=bool)
+        self.stats = EpisodeStats(self.n, self.device)
+        self.last_eval: float | None = None
+        self.last_report = (self.t0, self.step)  # (time, step) of the last progress report
 
     # -- checkpoints -------------------------------------------------------------------------
 
@@ -354,109 +402,108 @@ class RunGroup:
 
     def train_loop(self, should_stop: Callable[[], bool]) -> bool:
         """Train to the configured step count; returns False when stopped early (checkpointed)."""
-        cfg, spec, n = self.cfg, self.spec, self.n
-        total, repeat = cfg["steps"], cfg["action_repeat"]
+        cfg = self.cfg
         ckpt_every = cfg["checkpoint_every"] or cfg["eval_every"]
-        obs = np.zeros((n, self.obs_dim), dtype=np.float32)
-        needs_reset = np.ones(n, dtype=bool)
-        ep_return, ep_len = np.zeros(n), np.zeros(n, dtype=np.int64)
-        ep_start = np.full(n, time.perf_counter())
-        sums: dict[str, torch.Tensor] = {}
-        counts: dict[str, torch.Tensor] = {}
-        last_report, last_step = time.perf_counter(), self.step
-        last_eval = None
         next_ckpt = (self.step // ckpt_every + 1) * ckpt_every
-
+        self.last_report = (time.perf_counter(), self.step)
         while True:
-            if self.step % cfg["eval_every"] == 0 or self.step >= total:
-                if not any(ev and ev[-1]["step"] == self.step for ev in self.evals):
-                    nth = self.step // cfg["eval_every"]
-                    record = cfg["record"] and (self.step >= total or (cfg["record_every"] and nth % cfg["record_every"] == 0))
-                    last_eval = self.run_eval(record)
-                    self.report(Progress(spec.name, self.step, total, 0.0, last_eval,
-                                         event=f"eval at {self.step}: {last_eval:.1f}"))
-            if self.step >= total:
+            self.evaluate_if_due()
+            if self.step >= cfg["steps"]:
                 return True
             # Checkpoint only where every seed is between episodes: an environment then holds
             # nothing but its random generator, so a resume replays the same episodes.
-            if needs_reset.all() and self.step > 0 and (self.step >= next_ckpt or should_stop()):
+            if self.ended.all() and self.step > 0 and (self.step >= next_ckpt or should_stop()):
                 self.save_checkpoint()
                 self.persist("running")
                 next_ckpt = (self.step // ckpt_every + 1) * ckpt_every
                 if should_stop():
                     return False
-            for k in np.flatnonzero(needs_reset):
-                obs[k] = self.envs[k].reset()
-                ep_return[k], ep_len[k], ep_start[k] = 0.0, 0, time.perf_counter()
-                for key in sums:
-                    sums[key][k], counts[key][k] = 0.0, 0.0
-            needs_reset[:] = False
-
-            obs_t = torch.as_tensor(obs, device=self.device)
-            if self.step < cfg["init_steps"]:
-                action = torch.stack([torch.rand(self.act_dim, generator=g) * 2 - 1 for g in self.explore_gens])
-            else:
-                with self.cast:
-                    action = self.agent.act(obs_t, explore=True).float().cpu()
-            action_np = action.numpy().astype(np.float64)
-            for k in np.flatnonzero(~np.isfinite(action_np).all(1)):
-                self.fail(int(k), "actions")
-            next_obs = obs.copy()
-            reward, not_done = np.zeros(n, dtype=np.float32), np.ones(n, dtype=np.float32)
-            for k, env in enumerate(self.envs):
-                if k in self.failed:  # a diverged seed only keeps its place in the lockstep
-                    needs_reset[k] = env.t + repeat >= cfg["episode_steps"]
-                    env.t = 0 if needs_reset[k] else env.t + repeat
-                    continue
-                st = env.step(action_np[k])
-                next_obs[k], reward[k] = st.obs, st.reward
-                not_done[k] = 0.0 if st.terminal else 1.0
-                needs_reset[k] = st.last
-            self.replay.add(obs=obs_t, action=action.to(self.device), reward=torch.as_tensor(reward, device=self.device),
-                            next_obs=torch.as_tensor(next_obs, device=self.device),
-                            not_done=torch.as_tensor(not_done, device=self.device),
-                            last=torch.as_tensor(needs_reset, device=self.device))
-            obs = next_obs
-            ep_return += reward
-            ep_len += repeat
-            self.step += repeat
-
+            self.collect()
             if self.step > cfg["init_steps"]:
-                for _ in range(cfg["updates_per_step"]):
-                    began = time.perf_counter()
-                    with self.cast:
-                        metrics = self.agent.update(self.replay.sample(cfg["batch_size"]))
-                    self.update_seconds += time.perf_counter() - began
-                    for key, value in metrics.items():
-                        if key not in sums:
-                            sums[key] = torch.zeros(n, device=self.device)
-                            counts[key] = torch.zeros(n, device=self.device)
-                        sums[key] += value.float()
-                        counts[key] += 1
+                self.learn()
+            if self.ended.any():
+                self.close_episodes()
+            self.report_progress()
 
-            if needs_reset.any():
-                episode_metrics = {key: sums[key] / counts[key].clamp(min=1) for key in sums}
-                self.check_divergence(episode_metrics)
-            for k in np.flatnonzero(needs_reset):
-                if k in self.failed:
-                    continue
-                now = time.perf_counter()
-                row = {
-                    "agent": spec.agent, "task": spec.task, "seed": spec.seeds[k], "step": self.step,
-                    "episode": self.episodes[k], "return": float(ep_return[k]), "length": int(ep_len[k]),
-                    "steps_per_s": float(ep_len[k] / max(now - ep_start[k], 1e-9)),
-                    "wall_time_s": self.wall_time(),
-                }
-                for key in sums:
-                    if counts[key][k] > 0:
-                        row[key] = float(episode_metrics[key][k])
-                self.train[k].append(row)
-                self.episodes[k] += 1
+    def evaluate_if_due(self) -> None:
+        """Evaluate every `eval_every` steps and at the end, once per step: a resumed group may have
+        evaluated at its step already. Recordings at the end and at every `record_every`-th one."""
+        cfg, step = self.cfg, self.step
+        due = step % cfg["eval_every"] == 0 or step >= cfg["steps"]
+        if not due or any(ev and ev[-1]["step"] == step for ev in self.evals):
+            return
+        nth = step // cfg["eval_every"]
+        record = cfg["record"] and (step >= cfg["steps"] or (cfg["record_every"] and nth % cfg["record_every"] == 0))
+        self.last_eval = self.run_eval(record)
+        self.report(Progress(self.spec.name, step, cfg["steps"], 0.0, self.last_eval,
+                             event=f"eval at {step}: {self.last_eval:.1f}"))
 
-            now = time.perf_counter()
-            if now - last_report > 1.0:
-                self.report(Progress(spec.name, self.step, total, (self.step - last_step) / (now - last_report), last_eval))
-                last_report, last_step = now, self.step
+    def collect(self) -> None:
+        """Start the episodes that ended, act for every seed at once, step each seed's environment
+        and add the transitions to the replay."""
+        n, repeat = self.n, self.cfg["action_repeat"]
+        for k in np.flatnonzero(self.ended):
+            self.obs[k] = self.envs[k].reset()
+            self.stats.begin(k)
+        self.ended[:] = False
+        obs_t = torch.as_tensor(self.obs, device=self.device)
+        action = self.explore(obs_t)
+        action_np = action.numpy().astype(np.float64)
+        for k in np.flatnonzero(~np.isfinite(action_np).all(1)):
+            self.fail(int(k), "actions")
+        next_obs = self.obs.copy()
+        reward, not_done = np.zeros(n, dtype=np.float32), np.ones(n, dtype=np.float32)
+        for k, env in enumerate(self.envs):
+            if k in self.failed:  # a diverged seed only keeps its place in the lockstep
+                self.ended[k] = env.idle()
+                continue
+            st = env.step(action_np[k])
+            next_obs[k], reward[k] = st.obs, st.reward
+            not_done[k] = 0.0 if st.terminal else 1.0
+            self.ended[k] = st.last
+        self.replay.add(obs=obs_t, action=action.to(self.device), reward=torch.as_tensor(reward, device=self.device),
+                        next_obs=torch.as_tensor(next_obs, device=self.device),
+                        not_done=torch.as_tensor(not_done, device=self.device),
+                        last=torch.as_tensor(self.ended, device=self.device))
+        self.obs = next_obs
+        self.stats.stepped(reward, repeat)
+        self.step += repeat
+
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        """Uniform random actions for the first `init_steps`, then the exploring policy's; `[S, A]` on the CPU."""
+        if self.step < self.cfg["init_steps"]:
+            return torch.stack([torch.rand(self.act_dim, generator=g) * 2 - 1 for g in self.explore_gens])
+        with self.cast:
+            return self.agent.act(obs, explore=True).float().cpu()
+
+    def learn(self) -> None:
+        """`updates_per_step` updates, each on a fresh minibatch per seed; their metrics join the episodes' means."""
+        for _ in range(self.cfg["updates_per_step"]):
+            with self.cast:
+                metrics = self.agent.update(self.replay.sample(self.cfg["batch_size"]))
+            self.stats.add(metrics)
+
+    def close_episodes(self) -> None:
+        """Fail the seeds that diverged, then keep a train.parquet row per live seed whose episode ended."""
+        means = self.stats.means()
+        self.check_divergence(means)
+        spec = self.spec
+        for k in np.flatnonzero(self.ended):
+            if k in self.failed:
+                continue
+            self.train[k].append({"agent": spec.agent, "task": spec.task, "seed": spec.seeds[k], "step": self.step,
+                                  "episode": self.episodes[k], **self.stats.row(k, means),
+                                  "wall_time_s": self.wall_time()})
+            self.episodes[k] += 1
+
+    def report_progress(self) -> None:
+        """Steps/s and the last evaluation, about once a second."""
+        now = time.perf_counter()
+        since, step = self.last_report
+        if now - since > 1.0:
+            self.report(Progress(self.spec.name, self.step, self.cfg["steps"], (self.step - step) / (now - since),
+                                 self.last_eval))
+            self.last_report = (now, self.step)
 
     def start_recordings(self) -> dict:
         """A `record.Capture` per live seed, for the first episode of the evaluation about to run.
