@@ -29,7 +29,8 @@ def entry_points() -> dict[str, importlib.metadata.EntryPoint]:
 
 
 def names() -> list[str]:
-    """The agents known by a plain name: registered here and by installed packages."""
+    """The agents known by a plain name: `agents.AGENTS`, then installed packages' (which cannot
+    take a name `agents.AGENTS` holds)."""
     return [*AGENTS, *(name for name in entry_points() if name not in AGENTS)]
 
 

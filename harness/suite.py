@@ -40,7 +40,7 @@ TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agen
 
 @dataclass(frozen=True)
 class Variant:
-    """A registered agent with some of its keys set otherwise."""
+    """An agent with some of its keys set otherwise."""
 
     base: str  # an agent's name, as `registry.lookup` takes it
     overrides: dict
@@ -132,16 +132,17 @@ def value_name(value: object) -> str:
 def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list[str]]]:
     """The suite's [variant.*] and [sweep.*] tables, as variants by name and sweeps' member names."""
     variants: dict[str, Variant] = {}
+    known = registry.names()
 
     def add(name: str, base: object, overrides: dict, table: str) -> None:
         if not isinstance(base, str):
             raise UserError(f"{where} {table}: base must name an agent, e.g. base = \"sac-fixed\"")
-        if ":" not in base and base not in registry.names():
-            raise unknown(f"base agent in {where} {table}:", base, registry.names())
+        if ":" not in base and base not in known:
+            raise unknown(f"base agent in {where} {table}:", base, known)
         if not NAME.fullmatch(name) or "=" in name:
             raise UserError(f"{where} {table}: the name {name!r} must be letters, digits, '-', '_' or '.' "
                             "(it names the results folder)")
-        if name in registry.names() or name in variants:
+        if name in known or name in variants:
             raise UserError(f"{where} {table}: {name!r} is already an agent of this suite")
         variants[name] = Variant(base, overrides)
 
