@@ -10,7 +10,7 @@ import copy
 import torch
 
 from agents.lanes import finite_lanes, lane_state
-from agents.nets import DeterministicActor, TwinQ, adam, lane_randn, polyak
+from agents.nets import DeterministicActor, TwinQ, lane_randn, polyak
 from agents.params import SHARED, Param, defaults
 
 PARAMS = {
@@ -30,8 +30,8 @@ class DDPG:
         self.critic = TwinQ(init, obs_dim, act_dim, cfg["hidden"], cfg["depth"], n_q=1).to(device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = adam(self.actor, cfg["lr"])
-        self.critic_opt = adam(self.critic, cfg["lr"])
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg["lr"], fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg["lr"], fused=True)
 
     soft_value = False  # the critic's value is the plain discounted return of the deterministic policy
 

@@ -24,41 +24,22 @@ class LaneLinear(nn.Module):
             biases.append(torch.empty(1, n_out).uniform_(-bound, bound, generator=g))
         self.weight = nn.Parameter(torch.stack(weights))
         self.bias = nn.Parameter(torch.stack(biases))
-        self._lowp: dict[str, tuple] = {}
 
-    def lowp(self, name: str) -> torch.Tensor:
-        """The bf16 copy of parameter `name`, made once per change of the parameter.
-
-        Autocast would cast the weights in every forward, but an update runs the actor twice with
-        the same weights, and the critic from after its step again in the next update's first
-        pass. The copy is keyed by the parameter's version counter, which in-place changes (Polyak
-        updates, checkpoint loads) bump; fused Adam does not, so `adam` drops the copies after
-        each step. It is made with autograd on, so gradients reach the fp32 parameter whichever
-        pass uses it.
-        """
-        param = getattr(self, name)
-        cached = self._lowp.get(name)
-        if cached is None or cached[0] is not param or cached[1] != param._version:
-            with torch.enable_grad():
-                cached = (param, param._version, param.to(torch.bfloat16))
-            self._lowp[name] = cached
-        return cached[2]
-
-    def pad(self, t: torch.Tensor) -> torch.Tensor:
-        """The weight or bias `t` with a zero second output column where there is a single output.
+    def padded(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Weight and bias, with a zero second output column where there is a single output.
 
         With one lane, a single output column takes a matrix-vector kernel that rounds differently
         from the batched one, so a seed's numbers would depend on the size of its group. The zero
         column keeps every lane count on the same kernel; callers keep the first column.
         """
-        return torch.cat([t, torch.zeros_like(t)], -1) if self.weight.shape[-1] == 1 else t
+        if self.weight.shape[-1] == 1:
+            return (torch.cat([self.weight, torch.zeros_like(self.weight)], -1),
+                    torch.cat([self.bias, torch.zeros_like(self.bias)], -1))
+        return self.weight, self.bias
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if torch.is_autocast_enabled(x.device.type):
-            x, weight, bias = x.bfloat16(), self.lowp("weight"), self.lowp("bias")
-        else:
-            weight, bias = self.weight, self.bias
-        y = torch.baddbmm(self.pad(bias), x, self.pad(weight))
+        weight, bias = self.padded()
+        y = torch.baddbmm(bias, x, weight)
         return y[..., :1] if self.weight.shape[-1] == 1 else y
 
 
@@ -75,7 +56,8 @@ class LaneOutput(LaneLinear):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not torch.is_autocast_enabled(x.device.type):
             return super().forward(x)
-        x, weight, bias = x.bfloat16(), self.pad(self.lowp("weight")), self.pad(self.bias)
+        weight, bias = self.padded()
+        x, weight = x.bfloat16(), weight.bfloat16()
         with torch.no_grad():
             rounded = torch.bmm(x, weight)
         rest = torch.baddbmm(-rounded, x, weight)  # the gradient flows through this pass only
@@ -86,9 +68,10 @@ class LaneOutput(LaneLinear):
 class _ReLU16(torch.autograd.Function):
     """In-place ReLU of a bf16 tensor through its int16 view.
 
-    A bf16 value and its int16 view share their sign, so clamping the view at 0 is ReLU; torch's
-    CPU kernels do integer clamps about 5x faster than bf16 ones (which widen each element to
-    fp32), and the backward's mask likewise. Same bits as torch.relu for every non-NaN input.
+    A bf16 value and its int16 view share their sign, so clamping the view at 0 is ReLU, with the
+    same bits as torch.relu for every non-NaN input. torch's CPU kernels widen each bf16 element
+    to fp32; on a `[10, 256, 256]` activation here the integer clamp took 33-48 us against
+    210-380 us, and the backward's mask 300 against 510 us (docs/performance.md).
     """
 
     @staticmethod
@@ -148,15 +131,6 @@ class TwinQ(nn.Module):
         x = torch.cat([obs, act], dim=-1)
         x = x.unsqueeze(1).expand(s, self.n_q, b, x.shape[-1]).reshape(s * self.n_q, b, -1)
         return self.net(x).view(s, self.n_q, b).transpose(0, 1)
-
-
-def adam(module: nn.Module, lr: float) -> torch.optim.Adam:
-    """One fused Adam over all of `module`'s stacked weights, which drops their bf16 copies
-    (`LaneLinear.lowp`) after every step."""
-    optimizer = torch.optim.Adam(module.parameters(), lr=lr, fused=True)
-    layers = [m for m in module.modules() if isinstance(m, LaneLinear)]
-    optimizer.register_step_post_hook(lambda *_: [m._lowp.clear() for m in layers])
-    return optimizer
 
 
 def polyak(target: nn.Module, online: nn.Module, tau: float) -> None:

@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from agents.lanes import finite_lanes, lane_state
-from agents.nets import LaneMLP, TwinQ, adam, lane_randn, polyak
+from agents.nets import LaneMLP, TwinQ, lane_randn, polyak
 from agents.params import SHARED, Param, defaults
 
 PARAMS = {
@@ -74,8 +74,8 @@ class SAC:
         self.log_alpha = torch.full((len(init),), math.log(cfg["alpha"]), device=device,
                                     requires_grad=cfg["learn_alpha"])
         self.target_entropy = -float(act_dim)
-        self.actor_opt = adam(self.actor, cfg["lr"])
-        self.critic_opt = adam(self.critic, cfg["lr"])
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg["lr"], fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg["lr"], fused=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg["lr"], fused=True) if cfg["learn_alpha"] else None
 
     def _noise(self, batch: int) -> torch.Tensor:

@@ -205,11 +205,30 @@ def test_evaluation_actions_are_noise_free(module, cls):
 
 
 @pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
-def test_bf16_fast_paths_give_the_bits_of_plain_autocast(module, cls, monkeypatch):
-    # Reference: plain autocast, which casts the current fp32 weights in every forward, and
-    # torch's own ReLU. The harness keeps one bf16 copy per weight change (`LaneLinear.lowp`),
-    # so a stale copy -- the critic from before its step in the actor's loss, the weights from
-    # before the last Adam step (fused Adam does not bump version counters) -- would show here.
+def test_bf16_actor_step_sees_the_critic_after_its_step(module, cls):
+    # Reference: autocast with its weight cache cleared after every optimizer step, so each
+    # forward after a step casts the new weights. The harness's bf16 context must match it; the
+    # default cache would hand the actor's loss the critic's pre-step bf16 weights.
+    cfg = {**small(module.DEFAULTS), "precision": "bf16"}
+    agent = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
+    reference = cls(*agent_streams([0, 1]), 5, 2, cfg, CPU)
+    for opt in (reference.critic_opt, reference.actor_opt):
+        step = opt.step
+        opt.step = lambda step=step: (step(), torch.clear_autocast_cache())
+    for k in range(2):  # TD3's actor steps on the second update
+        b = batch(2, 32, 5, 2, seed=k)
+        with autocast(cfg, CPU):
+            agent.update(b)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            reference.update(b)
+    for p, q in zip(agent.actor.parameters(), reference.actor.parameters()):
+        assert torch.equal(p, q)
+
+
+@pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
+def test_bf16_relu_gives_the_bits_of_torchs_relu_through_training(module, cls, monkeypatch):
+    # `nets.ReLU` takes bf16 activations through their int16 view; training with torch's own
+    # ReLU instead must give the same bits, forward and backward.
     cfg = {**small(module.DEFAULTS), "precision": "bf16"}
     batches = [batch(2, 32, 5, 2, seed=k) for k in range(4)]  # TD3's actor steps every second update
 
@@ -222,7 +241,6 @@ def test_bf16_fast_paths_give_the_bits_of_plain_autocast(module, cls, monkeypatc
                 for p in part.parameters()]
 
     fast = train()
-    monkeypatch.setattr(nets.LaneLinear, "lowp", lambda self, name: getattr(self, name))
     monkeypatch.setattr(nets.ReLU, "forward", lambda self, x: torch.relu_(x))
     plain = train()
     assert len(fast) == len(plain) > 0
