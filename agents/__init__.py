@@ -22,7 +22,9 @@ class AgentSpec:
 AGENTS: dict[str, AgentSpec] = {
     "sac": AgentSpec(sac.SAC, sac.PARAMS,
                      "SAC, temperature learned toward entropy -dim(A) (Haarnoja et al. 2018b)"),
-    "sac-fixed": AgentSpec(sac.SAC, with_defaults(sac.PARAMS, alpha=0.2, learn_alpha=False),
+    "sac-fixed": AgentSpec(sac.SAC,
+                           with_defaults(sac.PARAMS, "Haarnoja et al. 2018a: reward scale 5, alpha = 1/5; SpinningUp",
+                                         alpha=0.2, learn_alpha=False),
                            "SAC, fixed temperature alpha = 0.2 (Haarnoja et al. 2018a)"),
     "td3": AgentSpec(td3.TD3, td3.PARAMS, "TD3 (Fujimoto et al. 2018)"),
     "ddpg": AgentSpec(ddpg.DDPG, ddpg.PARAMS, "DDPG as re-tuned in the TD3 paper, 'OurDDPG' (Fujimoto et al. 2018)"),

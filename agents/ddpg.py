@@ -15,7 +15,8 @@ from agents.params import SHARED, Param, defaults
 
 PARAMS = {
     **SHARED,
-    "exploration_noise": Param(0.1, 0, 10),
+    "exploration_noise": Param(0.1, 0, 10, doc="std of the Gaussian noise added to actions while training",
+                               source="Fujimoto et al. 2018"),
 }
 DEFAULTS = defaults(PARAMS)
 

@@ -21,11 +21,13 @@ from agents.params import SHARED, Param, defaults
 
 PARAMS = {
     **SHARED,
-    "alpha": Param(0.1, 0, 1e4, low_open=True),  # initial temperature, as pytorch_sac uses on DMC (rewards in [0, 1])
-    "learn_alpha": Param(True),
-    # log std bounds of the policy; log_std_min < log_std_max is checked with the whole config
-    "log_std_min": Param(-5.0, -20, 5),
-    "log_std_max": Param(2.0, -20, 5),
+    "alpha": Param(0.1, 0, 1e4, low_open=True, doc="entropy temperature; its initial value where learn_alpha",
+                   source="pytorch_sac on DMC (rewards in [0, 1])"),
+    "learn_alpha": Param(True, doc="learn the temperature toward a target entropy of -dim(A)",
+                         source="Haarnoja et al. 2018b"),
+    # log_std_min < log_std_max is checked with the whole config
+    "log_std_min": Param(-5.0, -20, 5, doc="lower bound of the policy's log std, before tanh", source="pytorch_sac"),
+    "log_std_max": Param(2.0, -20, 5, doc="upper bound of the policy's log std, before tanh", source="pytorch_sac"),
 }
 DEFAULTS = defaults(PARAMS)
 

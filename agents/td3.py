@@ -15,10 +15,11 @@ from agents.params import SHARED, Param, defaults
 
 PARAMS = {
     **SHARED,
-    "exploration_noise": Param(0.1, 0, 10),
-    "policy_noise": Param(0.2, 0, 10),
-    "noise_clip": Param(0.5, 0, 10),
-    "policy_delay": Param(2, 1, 1000),
+    "exploration_noise": Param(0.1, 0, 10, doc="std of the Gaussian noise added to actions while training",
+                               source="Fujimoto et al. 2018"),
+    "policy_noise": Param(0.2, 0, 10, doc="std of the target policy smoothing noise", source="Fujimoto et al. 2018"),
+    "noise_clip": Param(0.5, 0, 10, doc="bound on the target policy smoothing noise", source="Fujimoto et al. 2018"),
+    "policy_delay": Param(2, 1, 1000, doc="critic updates per actor and target update", source="Fujimoto et al. 2018"),
 }
 DEFAULTS = defaults(PARAMS)
 

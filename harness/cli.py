@@ -173,12 +173,23 @@ def run(
 
 
 @app.command("list")
-def list_() -> None:
-    """Suites, agents and tasks."""
-    from harness import registry
+def list_(
+    params: Annotated[str | None, typer.Option(help="an agent whose every key to show with its default, "
+                                                    "range, meaning and source, e.g. sac")] = None,
+) -> None:
+    """Suites, agents with their hyperparameters, and tasks."""
+    from harness import config, registry
     from harness import suite as suites
     from harness.env import TASKS
+    from harness.paramdocs import show
 
+    if params is not None:
+        table = Table("key", "default", "range", "meaning", "source")
+        own_first = sorted(config.params(params).items(), key=lambda item: item[0] in config.LOOP_PARAMS)
+        for key, p in own_first:
+            table.add_row(key, show(p.default), p.bounds(), p.doc, p.source)
+        console.print(table)
+        return
     console.print("[bold]suites[/bold]")
     for name in suites.available():
         s = suites.load(name)
@@ -188,7 +199,12 @@ def list_() -> None:
             console.print(f"    {variant}: {v.base} with {settings}", soft_wrap=True)
     console.print("[bold]agents[/bold]")
     for name in registry.names():
-        console.print(f"  {name:10} {registry.lookup(name).description}")
+        spec = registry.lookup(name)
+        console.print(f"  {name:10} {spec.description}")
+        console.print("             " + " ".join(f"{k}={show(p.default)}" for k, p in spec.params.items()),
+                      soft_wrap=True)
+    console.print(f"  and the loop's {', '.join(config.LOOP_PARAMS)}; "
+                  "`harness list --params AGENT` gives each key's range, meaning and source", soft_wrap=True)
     console.print("[bold]tasks[/bold] (any DeepMind Control domain-task)")
     console.print("  " + ", ".join(TASKS))
 

@@ -8,32 +8,36 @@ import hashlib
 import json
 import tomllib
 
-from agents.params import Param
+from agents.params import SAC_TABLE_1, Param
 from harness import registry, seeding
 from harness.errors import UserError, unknown
 
 MAX_STEPS = 100_000_000  # a billion-step run is a typo here, not an experiment
 
 LOOP_PARAMS = {
-    "steps": Param(1_000_000, 1, MAX_STEPS),        # environment control steps per run
-    "eval_every": Param(10_000, 1, MAX_STEPS),
-    "eval_episodes": Param(10, 1, 1000),
-    "episode_steps": Param(1000, 1, 1_000_000),     # DMC's time limit, a truncation
-    "action_repeat": Param(1, 1, 1000),
-    "init_steps": Param(10_000, 0, MAX_STEPS),      # uniform-random actions before updates start
-    "batch_size": Param(256, 1, 65_536),
-    "replay_size": Param(1_000_000, 1, 10_000_000),
-    "updates_per_step": Param(1, 1, 1000),
-    "precision": Param("fp32", choices=("fp32", "bf16")),
-    "checkpoint_every": Param(0, 0, MAX_STEPS),     # environment steps between checkpoints; 0: at each evaluation
-    # Episodes per evaluation of the policy a soft critic (SAC's) evaluates, the stochastic one,
-    # to measure by Monte Carlo the soft return its Q estimates; agents with a plain critic need none.
-    "value_episodes": Param(2, 0, 1000),
-    "record": Param(True),                          # keep Rerun recordings of a scored evaluation episode
-    "record_every": Param(0, 0, MAX_STEPS),         # also record at every k-th evaluation; 0: at the final one only
-    # How every random stream derives from the seed (harness/seeding.py). A key of the config,
-    # so results made under an earlier scheme differ in their hash and are never mixed with these.
-    "seeding": Param(seeding.SCHEME, choices=(seeding.SCHEME,)),
+    "steps": Param(1_000_000, 1, MAX_STEPS, doc="environment control steps per run"),
+    "eval_every": Param(10_000, 1, MAX_STEPS, doc="environment steps between evaluations"),
+    "eval_episodes": Param(10, 1, 1000, doc="episodes per evaluation, deterministic action"),
+    "episode_steps": Param(1000, 1, 1_000_000, doc="steps per episode, a truncation", source="DMC's time limit"),
+    "action_repeat": Param(1, 1, 1000, doc="environment steps each chosen action is held for"),
+    "init_steps": Param(10_000, 0, MAX_STEPS, doc="uniform-random actions, without updates, before learning",
+                        source="harness choice, shared by all agents (pytorch_sac: 5,000; TD3 repo: 25,000)"),
+    "batch_size": Param(256, 1, 65_536, doc="transitions per minibatch", source=SAC_TABLE_1),
+    "replay_size": Param(1_000_000, 1, 10_000_000, doc="transitions the replay buffer holds", source=SAC_TABLE_1),
+    "updates_per_step": Param(1, 1, 1000, doc="gradient updates per environment step", source=SAC_TABLE_1),
+    "precision": Param("fp32", choices=("fp32", "bf16"),
+                       doc="arithmetic of updates and actions: fp32, or bf16 autocast"),
+    "checkpoint_every": Param(0, 0, MAX_STEPS, doc="environment steps between checkpoints; 0: at each evaluation"),
+    # A soft critic (SAC's) is evaluated by playing its stochastic policy and measuring by Monte
+    # Carlo the soft return its Q estimates; agents with a plain critic need none.
+    "value_episodes": Param(2, 0, 1000,
+                            doc="stochastic-policy episodes per evaluation that measure a soft critic's value"),
+    "record": Param(True, doc="keep Rerun recordings of a scored evaluation episode"),
+    "record_every": Param(0, 0, MAX_STEPS, doc="also record at every k-th evaluation; 0: at the final one only"),
+    # A key of the config, so results made under an earlier scheme differ in their hash and are
+    # never mixed with these.
+    "seeding": Param(seeding.SCHEME, choices=(seeding.SCHEME,),
+                     doc="how every random stream derives from the seed (harness/seeding.py)"),
 }
 
 
@@ -59,7 +63,8 @@ def parse_value(text: str) -> object:
 
 
 def coerce(key: str, value: object, param: Param, where: str) -> object:
-    """Check `value` against the type of the key's default and its bounds; ints are accepted for floats."""
+    """Check `value` against the type of the key's default and its bounds; ints are accepted for floats.
+    The error names what the key means, so a mistyped key's purpose needs no look-up."""
     default = param.default
     if isinstance(default, bool):
         ok = isinstance(value, bool)
@@ -70,10 +75,11 @@ def coerce(key: str, value: object, param: Param, where: str) -> object:
         value = float(value) if ok else value
     else:
         ok = isinstance(value, str)
+    meaning = f" ({param.doc})" if param.doc else ""
     if not ok:
-        raise UserError(f"{where}: {key} must be {type(default).__name__}, got {value!r}")
+        raise UserError(f"{where}: {key} must be {type(default).__name__}, got {value!r}{meaning}")
     if not param.accepts(value):
-        raise UserError(f"{where}: {key} must be {param.valid()}, got {value!r}")
+        raise UserError(f"{where}: {key} must be {param.valid()}, got {value!r}{meaning}")
     return value
 
 

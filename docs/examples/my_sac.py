@@ -14,7 +14,7 @@ class ScaledEntropySAC(sac.SAC):
     """SAC, temperature learned toward entropy -entropy_scale * dim(A)"""
 
     # Every key of SAC's, and one more. At entropy_scale = 1 this is SAC, number for number.
-    PARAMS = {**sac.PARAMS, "entropy_scale": Param(0.5, 0, 10)}
+    PARAMS = {**sac.PARAMS, "entropy_scale": Param(0.5, 0, 10, doc="target entropy is -entropy_scale * dim(A)")}
 
     def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
                  cfg: dict, device: torch.device) -> None:
