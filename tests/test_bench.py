@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from agents import AGENTS
+from conftest import cli_main
 from harness import bench
 from harness.env import Env
 from harness.loop import autocast
@@ -88,3 +89,15 @@ def test_bench_ratios_are_against_each_peer_measured_in_the_same_run(monkeypatch
     assert group["steps_per_s"] == 900.0 and group["seeds"] == 5
     assert group["x_sb3"] == pytest.approx(900.0 / 90.0) and group["x_sbx"] == pytest.approx(900.0 / 160.0)
     assert rows[bench.PEER_NAMES["sbx"]]["x_sbx"] == 1.0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--seeds", "x"], "--seeds must be comma-separated group sizes"),
+    (["--seeds", "1,0"], "--seeds and --rounds must be positive"),
+    (["--precision", "fp16"], "--precision takes fp32 and/or bf16, got fp16"),
+    (["--steps", "1500"], "--steps must be a positive multiple of 1000"),
+])
+def test_bad_bench_arguments_are_one_line_errors(monkeypatch, capsys, args, message):
+    assert cli_main(monkeypatch, "bench", *args) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
