@@ -1,4 +1,4 @@
-"""The `harness` command line: run, list, status."""
+"""The `harness` command line: run, list, status, record, report, export and bench."""
 
 import os
 import sys
