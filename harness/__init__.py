@@ -1,5 +1,1 @@
-"""harness: a benchmark and reproduction harness for Soft Actor-Critic on DeepMind Control."""
-
-from harness.gl import choose_backend
-
-GL_BACKEND = choose_backend()
+"""harness: a benchmark and reproduction harness for Soft Actor-Critic, TD3 and DDPG on DeepMind Control."""

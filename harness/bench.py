@@ -58,6 +58,8 @@ def ours(task: str, seeds: int, steps: int, precision: str, root: Path) -> dict:
 
 def peer(name: str, task: str, steps: int) -> dict:
     """Steps/s of SB3's or SBX's SAC through shimmy's dm_control wrapper, with our settings."""
+    from harness.env import split_task, suite  # first: it sets MUJOCO_GL before shimmy imports dm_control
+
     try:
         import gymnasium as gym
         from shimmy.dm_control_compatibility import DmControlCompatibilityV0
@@ -67,7 +69,6 @@ def peer(name: str, task: str, steps: int) -> dict:
             from stable_baselines3 import SAC
     except ImportError:
         raise UserError("harness bench needs the bench extra: pip install -e '.[bench]'") from None
-    from harness.env import split_task, suite
 
     domain, task_name = split_task(task)
     env = gym.wrappers.FlattenObservation(

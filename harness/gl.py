@@ -1,4 +1,9 @@
-"""Pick MuJoCo's headless OpenGL backend; must run before dm_control is first imported."""
+"""Pick MuJoCo's headless OpenGL backend and import dm_control with it.
+
+mujoco and dm_control read MUJOCO_GL once, when first imported, so the choice is made here, just
+before that import, and nowhere else: importing a harness module that does not use MuJoCo leaves
+the environment alone.
+"""
 
 import ctypes.util
 import os
@@ -8,29 +13,30 @@ CANDIDATES = (("egl", "EGL"), ("osmesa", "OSMesa"))
 _chosen_by_us = False
 
 
-def choose_backend() -> str | None:
+def choose_backend() -> None:
     """Set MUJOCO_GL to egl, else osmesa, where the library exists; keep a user's own choice.
 
-    Returns the backend, or None when neither is installed (rendering is then unavailable and
-    recordings are 3D-only).
+    Where neither is installed MUJOCO_GL stays unset: rendering is then unavailable and
+    recordings are 3D-only.
     """
     global _chosen_by_us
     if "MUJOCO_GL" in os.environ:
-        return os.environ["MUJOCO_GL"]
+        return
     for backend, lib in CANDIDATES:
         if ctypes.util.find_library(lib):
             os.environ["MUJOCO_GL"] = os.environ["PYOPENGL_PLATFORM"] = backend
             _chosen_by_us = True
-            return backend
-    return None
+            return
 
 
 def import_suite():
-    """`dm_control.suite`, falling back to the next backend if the chosen one cannot start.
+    """`dm_control.suite`, with MUJOCO_GL chosen first, falling back to the next backend if the
+    chosen one cannot start.
 
     A library can be installed yet unusable (libEGL without Mesa's drivers): dm_control then
     fails at import, so try the next backend, and finally none (no rendering), before giving up.
     """
+    choose_backend()
     tried = []
     while True:
         try:

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -34,6 +33,8 @@ from agents.protocol import Agent
 from harness import policy, seeding, store
 from harness.env import Env, split_task
 from harness.errors import UserError, unknown
+
+import mujoco  # noqa: E402 -- after harness.env, which sets MUJOCO_GL; mujoco reads it when first imported
 
 FRAME_HEIGHT, FRAME_WIDTH = 240, 320
 JPEG_QUALITY = 70
