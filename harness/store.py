@@ -14,7 +14,7 @@ import platform
 import re
 import shutil
 import subprocess
-import tempfile
+import uuid
 import warnings
 from collections.abc import Callable
 from importlib import metadata
@@ -60,8 +60,6 @@ TRAIN_SCHEMA = pa.schema(KEYS + [
     ("steps_per_s", pa.float64()),
     ("wall_time_s", pa.float64()),
 ])
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 PACKAGES = ("torch", "dm-control", "mujoco", "numpy", "pandas", "pyarrow", "rerun-sdk")
 
 
@@ -90,9 +88,9 @@ def log_path(root: Path, suite: str, agent: str, task: str) -> Path:
 def atomic_write(path: Path, write: Callable[[str], None]) -> None:
     """Call `write(tmp_path)`, fsync, then move the file onto `path`; on failure `path` is untouched."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files 0600; results are meant to be shared
+    # Not mkstemp, which makes files 0600: results are meant to be shared, so the umask sets the mode.
+    tmp = str(path.parent / f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
     try:
         write(tmp)
         with open(tmp, "rb+") as f:
