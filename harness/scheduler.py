@@ -126,17 +126,20 @@ def prepare(groups: list[GroupSpec], force: bool) -> list[Path]:
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 DISK_FULL_MARK = "disk full: "
 
-# A local pool worker's channel to the driver and its stop request, set by the pool's initializer.
+# A local pool worker's channel to the driver and its two stop requests, set by the pool's
+# initializer: its own signals (a Ctrl-C at the terminal reaches every process of the group), and
+# the driver's event. Two, since a signal handler cannot safely set a multiprocessing Event.
 QUEUE: "mp.Queue | None" = None
 STOP = threading.Event()
+DRIVER_STOP: "mp.synchronize.Event | None" = None
 
 
-def _init_worker(q: "mp.Queue") -> None:
-    """One torch thread; stop cleanly on SIGINT/SIGTERM; die with the parent process."""
+def _init_worker(q: "mp.Queue", driver_stop: "mp.synchronize.Event") -> None:
+    """One torch thread; stop cleanly on SIGINT/SIGTERM or the driver's request; die with the parent process."""
     import torch
 
-    global QUEUE
-    QUEUE = q
+    global QUEUE, DRIVER_STOP
+    QUEUE, DRIVER_STOP = q, driver_stop
     torch.set_num_threads(1)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: STOP.set())
@@ -207,7 +210,7 @@ def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
 
 def pool_task(spec: GroupSpec) -> str | None:
     """What the local pool runs: run_group with this worker's queue and stop request."""
-    return run_group(spec, QUEUE.put, STOP.is_set)
+    return run_group(spec, QUEUE.put, lambda: STOP.is_set() or DRIVER_STOP.is_set())
 
 
 def mark_failed(spec: GroupSpec, reason: str) -> None:
@@ -271,12 +274,11 @@ class Display:
             self.last_beat = time.time()
 
 
-def stop_all(pool: ProcessPoolExecutor, pending: set) -> None:
+def stop_all(stop: "mp.synchronize.Event", pending: set) -> None:
     """Cancel the groups not started; ask the running ones to checkpoint and stop."""
     for fut in pending:
         fut.cancel()
-    for proc in list(pool._processes.values()):
-        proc.terminate()  # SIGTERM: the worker's handler asks its group to stop
+    stop.set()  # every worker's group sees it at the end of its episode
 
 
 def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: list[Path]) -> tuple[list[str], bool]:
@@ -286,13 +288,13 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
     episode and stop; a second one abandons them (they resume from their last checkpoint).
     """
     ctx = mp.get_context("spawn")
-    q = ctx.Queue()
+    q, stop = ctx.Queue(), ctx.Event()
     interrupted = False
     # Both signals raise KeyboardInterrupt here, whatever this process inherited: a shell starts
     # background jobs with SIGINT ignored, and the workers (which set their own handlers) would
     # then stop while this process carried on as if they had finished.
     previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, stop))
     try:
         with Display(groups, console, locked) as display:
             futures = {pool.submit(pool_task, g): g for g in groups}
@@ -306,7 +308,7 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
                     interrupted = True
                     display.log("stopping: each group checkpoints at the end of its episode "
                                 "(Ctrl-C again to abandon; the last checkpoint is kept)")
-                    stop_all(pool, pending)
+                    stop_all(stop, pending)
                     continue
                 while True:
                     try:
@@ -327,7 +329,7 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
                         if not interrupted:
                             interrupted = True
                             display.log("stopping every group: the disk is full (their last checkpoints are kept)")
-                            stop_all(pool, pending)
+                            stop_all(stop, pending)
                     elif error:
                         display.fail(error)
                 display.tick()
