@@ -74,6 +74,8 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
                     skipped.append(f"{name}: failed (use --retry-failed)")
                 elif state == "failed" or not retry_failed:
                     todo.append(seed)
+                else:
+                    skipped.append(f"{name}: {state}, not failed (--retry-failed trains only failed runs)")
             if todo:
                 groups.append(GroupSpec(suite.name, agent, task, todo, cfg, root, device,
                                         suite.base(agent) if agent != suite.base(agent) else "",

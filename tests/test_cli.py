@@ -1,34 +1,39 @@
-"""The command line end to end, in real processes, on a tiny slice of the smoke suite."""
+"""The command line end to end, on a tiny slice of the smoke suite."""
 
+import io
 import json
 import shutil
-import subprocess
+from contextlib import redirect_stdout
 
 import pandas as pd
 import pytest
 
-from conftest import harness_cmd
+from conftest import cli_main
 from harness import runstate, store
 
 TINY = ["--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup", "--steps", "400",
         "--set", "eval_every=200", "--set", "init_steps=100", "--set", "episode_steps=100", "--workers", "2"]
 
 
-def harness(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run(harness_cmd(*args), capture_output=True, text=True, cwd=cwd, timeout=600)
+def one_line_error(capsys, *expected: str) -> None:
+    err = capsys.readouterr().err
+    assert all(text in err for text in expected), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("results")
-    result = harness("run", *TINY, "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
-    return out, result
+    """The tiny slice trained once, with what `harness run` printed (capsys is per test)."""
+    out, printed = tmp_path_factory.mktemp("results"), io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, redirect_stdout(printed):
+        code = cli_main(mp, "run", *TINY, "--out", str(out))
+    assert code == 0, printed.getvalue()
+    return out, printed.getvalue()
 
 
 def test_run_writes_every_file_of_the_layout(tiny_run):
-    out, result = tiny_run
-    assert "eval at 400" in result.stdout
+    out, printed = tiny_run
+    assert "eval at 400" in printed
     for agent in ("sac", "td3"):
         for seed in (0, 1):
             run = store.run_dir(out, "smoke", agent, "cartpole-swingup", seed)
@@ -50,29 +55,38 @@ def test_run_writes_every_file_of_the_layout(tiny_run):
     assert len(store.load(out / "smoke")) == 2 * 2 * 6
 
 
-def test_rerun_skips_done_runs(tiny_run):
+def test_rerun_skips_done_runs(tiny_run, monkeypatch, capsys):
     out, _ = tiny_run
-    result = harness("run", *TINY, "--out", str(out))
-    assert result.returncode == 0
-    assert "0 run groups to train, 4 runs skipped" in " ".join(result.stdout.split())
-    assert result.stdout.count(": done") == 4
+    assert cli_main(monkeypatch, "run", *TINY, "--out", str(out)) == 0
+    printed = capsys.readouterr().out
+    assert "0 run groups to train, 4 runs skipped" in " ".join(printed.split())
+    assert printed.count(": done") == 4
 
 
-def test_changed_config_is_refused_with_the_difference(tiny_run):
+def test_retry_failed_says_which_runs_it_leaves(tmp_path, monkeypatch, capsys):
+    for seed, state in ((0, "failed"), (1, "pending")):
+        runstate.write(store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", seed), state, 0)
+    args = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "3"]
+    assert cli_main(monkeypatch, *args, "--retry-failed", "--dry-run", "--out", str(tmp_path)) == 0
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "1 run groups to train, 2 runs skipped" in printed
+    assert "sac/cartpole-swingup/seed=1: pending, not failed (--retry-failed trains only failed runs)" in printed
+    assert "sac/cartpole-swingup/seed=2: unknown, not failed" in printed  # never started
+
+
+def test_changed_config_is_refused_with_the_difference(tiny_run, monkeypatch, capsys):
     out, _ = tiny_run
-    result = harness("run", *TINY, "--set", "lr=0.001", "--out", str(out))
-    assert result.returncode == 2
-    assert "lr: 0.0003 -> 0.001" in result.stderr and "--force" in result.stderr
-    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert cli_main(monkeypatch, "run", *TINY, "--set", "lr=0.001", "--out", str(out)) == 2
+    one_line_error(capsys, "lr: 0.0003 -> 0.001", "--force")
 
 
-def test_status_lists_every_run(tiny_run):
+def test_status_lists_every_run(tiny_run, monkeypatch, capsys):
     out, _ = tiny_run
-    result = harness("status", str(out / "smoke"))
-    assert result.returncode == 0 and "4 done" in result.stdout
+    assert cli_main(monkeypatch, "status", str(out / "smoke")) == 0
+    assert "4 done" in capsys.readouterr().out
 
 
-def test_export_copies_done_runs_results_only(tiny_run, tmp_path):
+def test_export_copies_done_runs_results_only(tiny_run, tmp_path, monkeypatch, capsys):
     out, _ = tiny_run
     suite_dir = tmp_path / "smoke"
     shutil.copytree(out / "smoke", suite_dir)
@@ -80,9 +94,9 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path):
     runstate.write(unfinished, "pending", 200)
     dest = tmp_path / "committed"
 
-    result = harness("export", str(suite_dir), str(dest))
-    assert result.returncode == 0, result.stderr
-    assert "copied 3 done runs" in result.stdout and "left out 1 not done" in result.stdout
+    assert cli_main(monkeypatch, "export", str(suite_dir), str(dest)) == 0
+    printed = capsys.readouterr().out
+    assert "copied 3 done runs" in printed and "left out 1 not done" in printed
     copied = sorted(p.relative_to(dest) for p in dest.rglob("*") if p.is_file())
     files = set(store.RESULT_FILES + store.LATER_FILES)
     assert len(copied) == 3 * len(files) and {p.name for p in copied} == files
@@ -90,13 +104,12 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path):
     run = store.run_dir(tmp_path, "smoke", "td3", "cartpole-swingup", 0)
     pd.testing.assert_frame_equal(pd.read_parquet(dest / run.relative_to(suite_dir) / "evals.parquet"),
                                   pd.read_parquet(run / "evals.parquet"))
-    assert harness("export", str(tmp_path / "nothing"), str(dest)).returncode == 2
+    assert cli_main(monkeypatch, "export", str(tmp_path / "nothing"), str(dest)) == 2
 
 
-def test_dry_run_writes_nothing(tmp_path):
-    result = harness("run", "--suite", "dmc5", "--seeds", "5", "--dry-run", "--out", str(tmp_path))
-    assert result.returncode == 0
-    assert "20 run groups to train" in " ".join(result.stdout.split())
+def test_dry_run_writes_nothing(tmp_path, monkeypatch, capsys):
+    assert cli_main(monkeypatch, "run", "--suite", "dmc5", "--seeds", "5", "--dry-run", "--out", str(tmp_path)) == 0
+    assert "20 run groups to train" in " ".join(capsys.readouterr().out.split())
     assert not any(tmp_path.iterdir())
 
 
@@ -113,26 +126,24 @@ def test_dry_run_writes_nothing(tmp_path):
     (["run", "--suite", "smoke", "--device", "tpu"], "--device must be cpu or cuda"),
     (["status", "/nonexistent/dir"], "no runs under"),
 ])
-def test_user_mistakes_are_one_line_and_exit_2(tmp_path, args, message):
-    result = harness(*args, "--out", str(tmp_path)) if args[0] == "run" else harness(*args)
-    assert result.returncode == 2, result.stderr
-    assert message in result.stderr
-    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+def test_user_mistakes_are_one_line_and_exit_2(tmp_path, monkeypatch, capsys, args, message):
+    assert cli_main(monkeypatch, *args, *(["--out", str(tmp_path)] if args[0] == "run" else [])) == 2
+    one_line_error(capsys, message)
     assert not any(tmp_path.iterdir())
 
 
-def test_unwritable_results_folder(tmp_path):
+def test_unwritable_results_folder(tmp_path, monkeypatch, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    result = harness("run", *TINY, "--out", str(blocker))
-    assert result.returncode == 2 and "cannot write results" in result.stderr
+    assert cli_main(monkeypatch, "run", *TINY, "--out", str(blocker)) == 2
+    assert "cannot write results" in capsys.readouterr().err
 
 
-def test_force_replaces_runs_with_the_new_configuration(tiny_run):
-    # Last in this file: it changes the shared tiny run.
-    out, _ = tiny_run
-    result = harness("run", *TINY, "--set", "lr=0.001", "--force", "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
+def test_force_replaces_runs_with_the_new_configuration(tiny_run, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "results"
+    shutil.copytree(tiny_run[0], out)  # a copy: the other tests see the shared run as it was trained
+    assert cli_main(monkeypatch, "run", *TINY, "--set", "lr=0.001", "--force", "--out", str(out)) == 0, \
+        capsys.readouterr()
     for seed in (0, 1):
         run = store.run_dir(out, "smoke", "sac", "cartpole-swingup", seed)
         assert json.loads((run / "config.json").read_text())["config"]["lr"] == 0.001
