@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from agents import ddpg, nets, sac, td3
-from agents.nets import LaneLinear, LaneOutput, TwinQ, lane_randn, polyak
+from agents.lanes import lane_state
+from agents.nets import LaneLinear, LaneOutput, lane_randn, polyak
 from harness.loop import autocast
 from harness.seeding import agent_streams
 
@@ -116,18 +117,38 @@ def test_polyak_update():
     assert torch.allclose(target.weight, 0.995 * t0 + 0.005 * o0, atol=1e-7)
 
 
-def test_losses_are_summed_over_seeds_so_each_lane_gets_its_own_gradient():
-    # Doubling one seed's loss must not change the other seed's gradient.
-    gens = [torch.Generator().manual_seed(s) for s in (0, 1)]
-    q = TwinQ(gens, 3, 1, 8, 2)
-    obs, act = torch.randn(2, 5, 3), torch.randn(2, 5, 1)
-    (q(obs, act) ** 2).mean(-1).sum(0).sum().backward()
-    g1 = q.net[0].weight.grad.clone()
-    q.zero_grad()
-    loss = (q(obs, act) ** 2).mean(-1).sum(0)
-    (loss[0] * 2 + loss[1]).backward()
-    lanes_of_seed1 = slice(2, 4)
-    assert torch.allclose(q.net[0].weight.grad[lanes_of_seed1], g1[lanes_of_seed1])
+def lane_grads(module: torch.nn.Module, lane: int, lanes: int) -> dict[str, torch.Tensor]:
+    """Seed `lane`'s slice of every gradient of `module`, as `lane_state` slices its weights."""
+    return {name: p.grad[lane * (p.shape[0] // lanes):(lane + 1) * (p.shape[0] // lanes)]
+            for name, p in module.named_parameters()}
+
+
+@pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
+def test_each_seed_of_a_group_updates_exactly_as_it_would_alone(module, cls):
+    # The agents sum their losses over seeds: lane k's gradient is then seed k's own, the one a
+    # 1-seed agent gets. A mean over seeds would scale every gradient by 1/S (which Adam, being
+    # scale-free, nearly hides in the weights), so the gradients are compared as well.
+    cfg = small(module.DEFAULTS)
+    group = cls(*agent_streams([0, 1]), 3, 2, cfg, CPU)
+    alone = [cls(*agent_streams([k]), 3, 2, cfg, CPU) for k in (0, 1)]
+    for step in range(2):  # TD3's actor and targets step every second update
+        b = batch(2, 16, 3, 2, seed=step)
+        metrics = group.update(b)
+        for k, agent in enumerate(alone):
+            own = agent.update({key: value[k:k + 1] for key, value in b.items()})
+            assert metrics.keys() == own.keys() and all(torch.equal(metrics[m][k:k + 1], own[m]) for m in own)
+    modules = {name: part for name, part in group.parts().items() if isinstance(part, torch.nn.Module)}
+    assert {"actor", "critic"} <= set(modules)
+    for k, agent in enumerate(alone):
+        for name, part in modules.items():
+            mine, its = lane_state(part, k, 2), agent.parts()[name].state_dict()
+            assert mine.keys() == its.keys() and all(torch.equal(mine[key], its[key]) for key in its), name
+        for name in ("critic", "actor"):
+            mine, its = lane_grads(modules[name], k, 2), lane_grads(agent.parts()[name], 0, 1)
+            assert all(torch.equal(mine[key], its[key]) for key in its), name
+        if cls is sac.SAC:
+            assert torch.equal(group.log_alpha.grad[k:k + 1], agent.log_alpha.grad)
+            assert torch.equal(group.log_alpha[k:k + 1], agent.log_alpha)
 
 
 class Recorder(torch.nn.Module):
