@@ -6,12 +6,15 @@ with `pytest tests/test_bench.py --benchmark-enable` and compare within a group 
 """
 
 import os
+import time
 
 import numpy as np
 import pytest
 import torch
 
 from agents import AGENTS
+from agents.lanes import lane_state
+from agents.sac import SAC
 from harness import bench
 from harness.env import Env
 from harness.loop import autocast
@@ -39,8 +42,12 @@ def test_update(benchmark, agent, seeds, precision):
         with cast:
             return a.update(replay.sample(256))
 
+    critic = [lane_state(a.critic, k, seeds) for k in range(seeds)]
     metrics = benchmark(update)
     assert all(torch.isfinite(v).all() and v.shape == (seeds,) for v in metrics.values())
+    for k in range(seeds):  # what was timed is a learning step of every seed
+        after = lane_state(a.critic, k, seeds)
+        assert all(not torch.equal(after[key], critic[k][key]) for key in after)
 
 
 def test_env_step(benchmark):
@@ -48,21 +55,39 @@ def test_env_step(benchmark):
     env.reset()
     action = np.zeros(env.act_dim)
     benchmark.group = "environment"
-    step = benchmark(env.step, action)
-    assert step.obs.shape == (env.obs_dim,)
+    first = benchmark(env.step, action)
+    twin = Env("walker-run", 0)
+    twin.reset()
+    assert np.array_equal(first.obs, twin.step(action).obs)  # a real, seeded simulation step
+    assert first.obs.shape == (env.obs_dim,) and env.t == 1
 
 
-def test_bench_measures_our_loop(tmp_path):
-    row = bench.ours("cartpole-swingup", 2, 1000, "bf16", tmp_path)
-    assert row["steps_per_s"] > 0 and row["update_ms"] > 0
+@pytest.mark.slow
+def test_bench_measures_our_loop(tmp_path, monkeypatch):
+    calls = []
+    update = SAC.update
+    monkeypatch.setattr(SAC, "update", lambda self, batch: calls.append(1) or update(self, batch))
+    seeds, steps = 2, 1000
+    began = time.perf_counter()
+    row = bench.ours("cartpole-swingup", seeds, steps, "bf16", tmp_path)
+    elapsed = time.perf_counter() - began
+    assert len(calls) == steps  # one update per timed step, none in the random-action episode before
     assert 0.0 < row["overhead"] < 1.0
+    # The three figures describe the same timed episode: its seconds are steps / per-seed steps/s,
+    # a share (1 - overhead) of them went to the updates, and update_ms divides that by the updates.
+    loop_seconds = steps / (row["steps_per_s"] / seeds)
+    assert row["update_ms"] == pytest.approx((1.0 - row["overhead"]) * loop_seconds / steps * 1e3, rel=1e-9)
+    assert loop_seconds < elapsed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sb3", "sbx"])
 def test_bench_measures_peer(name):
     pytest.importorskip({"sb3": "stable_baselines3", "sbx": "sbx"}[name])
     pytest.importorskip("shimmy")
-    assert bench.peer(name, "cartpole-swingup", 1000)["steps_per_s"] > 0
+    began = time.perf_counter()
+    row = bench.peer(name, "cartpole-swingup", 1000)
+    assert 0.0 < 1000 / row["steps_per_s"] < time.perf_counter() - began  # a stretch of the call itself
 
 
 def test_measurements_run_pinned_to_one_core():
