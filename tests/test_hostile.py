@@ -252,17 +252,17 @@ def limit_file_size() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
 
 
-def test_a_full_disk_stops_cleanly_in_one_line_and_the_run_resumes(tmp_path):
-    args = harness_cmd(*RUN[:-2], "--steps", "400", "--set", "hidden=256", "--out", str(tmp_path))
-    full = subprocess.run(args, capture_output=True, text=True, timeout=300, preexec_fn=limit_file_size)
+def test_a_full_disk_stops_cleanly_in_one_line_and_the_run_resumes(tmp_path, monkeypatch):
+    args = [*RUN[:-2], "--steps", "400", "--set", "hidden=256", "--out", str(tmp_path)]
+    # A process of its own: the file-size limit must bind the harness and its workers, not pytest.
+    full = subprocess.run(harness_cmd(*args), capture_output=True, text=True, timeout=300, preexec_fn=limit_file_size)
     assert full.returncode == 1, full.stdout + full.stderr
     assert "Traceback" not in full.stderr and "Traceback" not in full.stdout
     errors = [ln for ln in full.stderr.splitlines() if ln.startswith("harness: error:")]
     assert len(errors) == 1 and "File too large writing" in errors[0] and "run the same command to resume" in errors[0]
     run = store.run_dir(tmp_path, "smoke", "sac", TASK, 0)
     assert runstate.read(run)["state"] in ("interrupted", "pending")  # not failed: nothing is wrong with it
-    again = subprocess.run(args, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stdout + again.stderr
+    assert cli_main(monkeypatch, *args) == 0
     assert runstate.read(run)["state"] == "done"
 
 

@@ -3,7 +3,6 @@
 import io
 import os
 import subprocess
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -17,12 +16,11 @@ from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
 from agents import AGENTS
-from conftest import cli_main
+from conftest import cli_main, harness_cmd
 from harness import config, record
 from harness.env import Env
 from harness.seeding import agent_streams
 
-HARNESS = str(Path(sys.executable).with_name("harness"))
 EPISODE = 30  # control steps per episode in the in-process recordings
 EPISODES = 2
 TINY_EPISODE = 100  # episode_steps of the tiny suite the CLI records
@@ -224,20 +222,20 @@ def test_height_field_is_a_mesh():
 def suite_dir(tmp_path_factory) -> Path:
     """A tiny smoke suite: sac and td3 on cartpole-swingup, one seed, 400 steps, saved policies at step 400."""
     out = tmp_path_factory.mktemp("results")
-    subprocess.run([HARNESS, "run", "--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup",
-                    "--seeds", "1", "--steps", "400", "--set", "eval_every=200", "--set", "init_steps=100",
-                    "--set", f"episode_steps={TINY_EPISODE}", "--set", "eval_episodes=1", "--out", str(out)],
-                   check=True, capture_output=True, cwd=out)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(out)
+        assert cli_main(mp, "run", "--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup",
+                        "--seeds", "1", "--steps", "400", "--set", "eval_every=200", "--set", "init_steps=100",
+                        "--set", f"episode_steps={TINY_EPISODE}", "--set", "eval_episodes=1", "--out", str(out)) == 0
     return out / "smoke"
 
 
-def run_cli(*args: str, **env: str) -> subprocess.CompletedProcess:
-    return subprocess.run([HARNESS, "record", *args], capture_output=True, text=True, env={**os.environ, **env})
+def main(monkeypatch, *args: str) -> int:
+    return cli_main(monkeypatch, "record", *args)
 
 
-def test_cli_records_a_saved_policy(suite_dir):
-    result = run_cli(str(suite_dir), "--agent", "sac", "--task", "cartpole-swingup", "--seed", "0")
-    assert result.returncode == 0, result.stderr
+def test_cli_records_a_saved_policy(suite_dir, monkeypatch):
+    assert main(monkeypatch, str(suite_dir), "--agent", "sac", "--task", "cartpole-swingup", "--seed", "0") == 0
     path = suite_dir / "runs" / "agent=sac" / "task=cartpole-swingup" / "seed=0" / "rollouts" / "step_400.rrd"
     entry, chunks, _ = read(path)
     assert (entry.application_id, entry.recording_id) == ("harness-smoke", "sac/cartpole-swingup/seed=0/step=400")
@@ -247,9 +245,11 @@ def test_cli_records_a_saved_policy(suite_dir):
 
 
 def test_cli_3d_only_without_opengl(suite_dir, tmp_path):
+    # A process of its own: mujoco and dm_control read MUJOCO_GL once, when first imported.
     out = tmp_path / "no_gl.rrd"
-    result = run_cli(str(suite_dir), "--agent", "td3", "--task", "cartpole-swingup", "--out", str(out),
-                     MUJOCO_GL="disable")
+    result = subprocess.run(harness_cmd("record", str(suite_dir), "--agent", "td3", "--task", "cartpole-swingup",
+                                        "--out", str(out)),
+                            capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "disable"})
     assert result.returncode == 0, result.stderr
     assert [ln for ln in result.stderr.splitlines() if "warning" in ln] == [
         "harness: warning: no camera frames, recording the 3D scene only "
@@ -257,10 +257,6 @@ def test_cli_3d_only_without_opengl(suite_dir, tmp_path):
     _, chunks, _ = read(out)
     assert "/td3/camera" not in chunks and "Boxes3D:half_sizes" in static(chunks, "/td3/scene/cart/cart")
     assert len(temporal(chunks, "/td3/scene/cart", "Transform3D:translation")[0]) == TINY_EPISODE + 1
-
-
-def main(monkeypatch, *args: str) -> int:
-    return cli_main(monkeypatch, "record", *args)
 
 
 def test_cli_compare_from_the_same_initial_state(suite_dir, tmp_path, monkeypatch):

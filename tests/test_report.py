@@ -1,17 +1,14 @@
 """`harness report` on a small synthetic results folder whose numbers are known in advance."""
 
 import statistics
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from conftest import cli_main, harness_cmd
+from conftest import cli_main
 from harness import report, runstate, store
-from harness.cli import app
 
 SUITE = "synth"
 STEPS = list(range(0, 500_001, 50_000))
@@ -222,19 +219,17 @@ def test_the_starts_table_lists_every_start_and_says_what_was_not_recorded(made)
     assert td3["step"].isna().all() and list(td3["note"]) == ["starts not recorded; the commit is the latest start's"]
 
 
-def test_cli_report_defaults_to_reports_suite(suite, tmp_path, monkeypatch):
+def test_cli_report_defaults_to_reports_suite(suite, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    result = CliRunner().invoke(app, ["report", str(suite), "--reps", "50", "--band", "std", "--per-seed",
-                                      "--ylim", "fixed"])
-    assert result.exit_code == 0, result.output
+    code = cli_main(monkeypatch, "report", str(suite), "--reps", "50", "--band", "std", "--per-seed", "--ylim", "fixed")
+    assert code == 0, capsys.readouterr()
     assert (tmp_path / "reports" / SUITE / "report.md").is_file()
 
 
-def test_cli_report_on_a_folder_without_runs_exits_2(tmp_path):
-    result = subprocess.run(harness_cmd("report", str(tmp_path)), capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2
-    assert result.stderr.strip().startswith("harness: error: no runs under")
-    assert len(result.stderr.strip().splitlines()) == 1
+def test_cli_report_on_a_folder_without_runs_exits_2(tmp_path, monkeypatch, capsys):
+    assert cli_main(monkeypatch, "report", str(tmp_path)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error: no runs under") and err.count("\n") == 1
 
 
 def test_the_same_runs_published_twice_count_once():
