@@ -2,6 +2,9 @@
 
 One head (2 CPUs, token authentication with a token of its own) serves the whole module, since
 starting Ray takes seconds. It runs in its own session, so teardown kills exactly its processes.
+Every `harness run --executor ray` is a process of its own: a Ray driver is process-wide state
+(`ray.init`, the head's token in its environment) that pytest's process must not keep, and some
+tests kill it. Only the local reference run goes through conftest's cli_main.
 """
 
 import json
@@ -21,10 +24,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from conftest import harness_cmd
+from conftest import cli_main, harness_cmd
 from harness import lock, store
 
 pytest.importorskip("ray")
+pytestmark = pytest.mark.slow
 
 RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "2",
        "--steps", "1000", "--set", "eval_every=200", "--set", "episode_steps=100", "--set", "init_steps=100",
@@ -132,8 +136,8 @@ def wait_for_checkpoint(out: Path, proc: subprocess.Popen) -> None:
 def reference(tmp_path_factory):
     """The local executor's results for RUN."""
     out = tmp_path_factory.mktemp("local")
-    result = harness(*RUN, "--workers", "1", "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
+    with pytest.MonkeyPatch.context() as mp:
+        assert cli_main(mp, *RUN, "--workers", "1", "--out", str(out)) == 0
     return evals(out)
 
 

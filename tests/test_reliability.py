@@ -1,25 +1,28 @@
 """Runs survive being killed, resume exactly, and never lose or corrupt a result.
 
-Real processes, real signals, real files: the harness is started as a subprocess in its own
-session and killed the way a user or the machine would kill it.
+Real processes, real signals, real files: a harness that is to be killed is started as a
+subprocess in its own session (the signals are the point) and killed the way a user or the
+machine would kill it; what runs after it (the same command again, `status`) runs through
+conftest's cli_main.
 """
 
 import io
 import json
-import tracemalloc
 import os
 import pickle
+import shlex
 import signal
 import subprocess
 import sys
 import time
+import tracemalloc
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-from conftest import harness_cmd
+from conftest import cli_main, harness_cmd
 from harness import checkpoint, lock, store, suite
 from harness.loop import GroupSpec, train_group
 from harness.scheduler import plan
@@ -62,26 +65,27 @@ def evals(out) -> list[pd.DataFrame]:
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
-    result = subprocess.run(harness_cmd(*RUN, "--out", str(out)), capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stdout + result.stderr
+    with pytest.MonkeyPatch.context() as mp:
+        assert cli_main(mp, *RUN, "--out", str(out)) == 0
     return evals(out)
 
 
-def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference):
+@pytest.mark.slow
+def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference, monkeypatch, capsys):
     proc = start(tmp_path)
     wait_for_checkpoint(tmp_path, proc, 600)
     os.killpg(proc.pid, signal.SIGKILL)  # the process and its workers, like pulling the plug
     proc.wait()
     time.sleep(1.0)
     assert store.read_json(runs(tmp_path)[0] / "status.json")["state"] != "done"
-    status = subprocess.run(harness_cmd("status", str(tmp_path / "smoke")), capture_output=True, text=True)
-    assert "2 interrupted" in status.stdout
+    assert cli_main(monkeypatch, "status", str(tmp_path / "smoke")) == 0
+    assert "2 interrupted" in capsys.readouterr().out
     from harness import report  # the report sees the same state as `status`
     assert list(report.read_runs(tmp_path / "smoke")["state"]) == ["interrupted", "interrupted"]
 
-    result = subprocess.run(harness_cmd(*RUN, "--out", str(tmp_path)), capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stdout + result.stderr
-    assert "resumed at step" in result.stdout and "resumed at step 0" not in result.stdout
+    assert cli_main(monkeypatch, *RUN, "--out", str(tmp_path)) == 0
+    printed = capsys.readouterr().out
+    assert "resumed at step" in printed and "resumed at step 0" not in printed
     for resumed, uninterrupted in zip(evals(tmp_path), reference):
         pd.testing.assert_frame_equal(resumed, uninterrupted, check_exact=True)
     assert not list((tmp_path / "smoke" / "checkpoints").iterdir())
@@ -91,8 +95,9 @@ def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference):
     assert all(s["git_commit"] and s["machine"]["cores"] and s["torch_threads"] == 1 for s in starts)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["ctrl-c", "sigint to a background job", "sigterm"])
-def test_ctrl_c_or_sigterm_checkpoints_and_leaves_runs_resumable(tmp_path, reference, how):
+def test_ctrl_c_or_sigterm_checkpoints_and_leaves_runs_resumable(tmp_path, reference, how, monkeypatch):
     proc = start(tmp_path, ignore_sigint=how == "sigint to a background job")
     wait_for_checkpoint(tmp_path, proc, 300)
     if how != "sigterm":
@@ -108,12 +113,12 @@ def test_ctrl_c_or_sigterm_checkpoints_and_leaves_runs_resumable(tmp_path, refer
         assert not (run / lock.NAME).exists()
     assert list((tmp_path / "smoke" / "checkpoints").glob("*seeds=0,1"))
 
-    result = subprocess.run(harness_cmd(*RUN, "--out", str(tmp_path)), capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stdout + result.stderr
+    assert cli_main(monkeypatch, *RUN, "--out", str(tmp_path)) == 0
     for resumed, uninterrupted in zip(evals(tmp_path), reference):
         pd.testing.assert_frame_equal(resumed, uninterrupted, check_exact=True)
 
 
+@pytest.mark.slow
 def test_a_stop_starts_none_of_the_queued_groups(tmp_path):
     # One worker, two groups: the pool has already handed td3's group to the worker's queue.
     two_groups = [a if a != "sac" else "sac,td3" for a in RUN]
@@ -130,14 +135,15 @@ def test_a_stop_starts_none_of_the_queued_groups(tmp_path):
     assert "td3/cartpole-swingup: eval" not in output
 
 
-def test_second_process_never_trains_a_locked_run(tmp_path):
+@pytest.mark.slow
+def test_second_process_never_trains_a_locked_run(tmp_path, monkeypatch, capsys):
     proc = start(tmp_path)
     try:
         wait_for_checkpoint(tmp_path, proc, 0)
-        second = subprocess.run(harness_cmd(*RUN, "--out", str(tmp_path)), capture_output=True, text=True, timeout=300)
-        assert second.returncode == 0
-        assert "0 run groups to train" in " ".join(second.stdout.split())
-        assert second.stdout.count(f"being trained by pid {proc.pid}") == 2
+        assert cli_main(monkeypatch, *RUN, "--out", str(tmp_path)) == 0  # this process is the second
+        printed = capsys.readouterr().out
+        assert "0 run groups to train" in " ".join(printed.split())
+        assert printed.count(f"being trained by pid {proc.pid}") == 2
         assert all((run / lock.NAME).stat().st_mode & 0o111 == 0 for run in runs(tmp_path))
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
@@ -198,36 +204,37 @@ def test_saving_writes_the_replay_without_copying_it(tmp_path):
 
 
 class Exploit:
+    """Unpickled, it runs a shell command that creates `marker`."""
+
+    def __init__(self, marker) -> None:
+        self.marker = marker
+
     def __reduce__(self):
-        return (os.system, (f"touch {EXPLOIT_MARKER}",))
-
-
-EXPLOIT_MARKER = "/tmp/harness-test-exploit-ran"
+        return (os.system, (f"touch {shlex.quote(str(self.marker))}",))
 
 
 @pytest.mark.parametrize("kind", ["group", "policy"])
 def test_checkpoint_with_code_is_refused_not_run(tmp_path, kind):
     import hashlib
 
-    if os.path.exists(EXPLOIT_MARKER):
-        os.unlink(EXPLOIT_MARKER)
+    marker = tmp_path / "exploit-ran"
     if kind == "group":
         path = tmp_path / "group"
         checkpoint.save(path, {"step": 1}, {})
-        torch.save({"step": 1, "x": Exploit()}, path / "state.pt")
+        torch.save({"step": 1, "x": Exploit(marker)}, path / "state.pt")
         digests = {"state.pt": hashlib.sha256((path / "state.pt").read_bytes()).hexdigest()}
         (path / "manifest.json").write_text(json.dumps(digests))  # a valid checksum: the attacker made it
         with pytest.warns(UserWarning, match="refusing"):
             assert checkpoint.load(path) is None
     else:
         buffer = io.BytesIO()
-        torch.save({"step": 1, "x": Exploit()}, buffer, pickle_protocol=pickle.DEFAULT_PROTOCOL)
+        torch.save({"step": 1, "x": Exploit(marker)}, buffer, pickle_protocol=pickle.DEFAULT_PROTOCOL)
         payload = buffer.getvalue()
         path = tmp_path / "step_1.pt"
         path.write_bytes(hashlib.sha256(payload).hexdigest().encode() + payload)
         with pytest.warns(UserWarning, match="refusing"):
             assert checkpoint.read_file(path) is None
-    assert not os.path.exists(EXPLOIT_MARKER)
+    assert not marker.exists()
 
 
 FULL_DISK = """
@@ -254,6 +261,7 @@ def test_a_failed_write_leaves_the_previous_file_intact(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["evals.parquet"]  # no temporary file left
 
 
+@pytest.mark.slow
 def test_a_diverging_seed_fails_alone_and_retry_failed_picks_it(tmp_path, monkeypatch):
     from agents.sac import SAC
 
@@ -294,14 +302,14 @@ def test_a_diverging_seed_fails_alone_and_retry_failed_picks_it(tmp_path, monkey
 def test_a_replay_array_of_python_objects_is_refused(tmp_path):
     import hashlib
 
-    path = tmp_path / "group"
+    path, marker = tmp_path / "group", tmp_path / "exploit-ran"
     checkpoint.save(path, {"step": 1}, {"replay_obs": torch.ones(2, 3)})
-    np.save(path / "replay_obs.npy", np.array([[Exploit()]], dtype=object), allow_pickle=True)
+    np.save(path / "replay_obs.npy", np.array([[Exploit(marker)]], dtype=object), allow_pickle=True)
     digests = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in path.iterdir() if f.name != "manifest.json"}
     (path / "manifest.json").write_text(json.dumps(digests))
     with pytest.warns(UserWarning, match="refusing"):
         assert checkpoint.load(path) is None
-    assert not os.path.exists(EXPLOIT_MARKER)
+    assert not marker.exists()
 
 
 def test_an_older_checkpoint_format_is_a_clear_error(tmp_path):
