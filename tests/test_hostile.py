@@ -252,6 +252,7 @@ def limit_file_size() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
 
 
+@pytest.mark.slow
 def test_a_full_disk_stops_cleanly_in_one_line_and_the_run_resumes(tmp_path, monkeypatch):
     args = [*RUN[:-2], "--steps", "400", "--set", "hidden=256", "--out", str(tmp_path)]
     # A process of its own: the file-size limit must bind the harness and its workers, not pytest.

@@ -60,6 +60,7 @@ def test_it_trains_through_the_command_line_into_the_usual_layout(results):
     assert {f"/{RUN_NAME}/q", f"/{RUN_NAME}/log_prob", f"/{RUN_NAME}/q_gap"} <= entities
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_to_the_same_numbers(results, tmp_path):
     s = suite.load("smoke")
     agent = s.adopt(NAME)
@@ -72,6 +73,7 @@ def test_an_interrupted_run_resumes_to_the_same_numbers(results, tmp_path):
     pd.testing.assert_frame_equal(resumed, uninterrupted)
 
 
+@pytest.mark.slow
 def test_at_entropy_scale_one_it_is_sac_number_for_number(tmp_path):
     s = suite.load("smoke")
     agent = s.adopt(NAME)
