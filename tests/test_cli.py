@@ -142,7 +142,8 @@ def test_unwritable_results_folder(tmp_path, monkeypatch, capsys):
 def test_force_replaces_runs_with_the_new_configuration(tiny_run, tmp_path, monkeypatch, capsys):
     out = tmp_path / "results"
     shutil.copytree(tiny_run[0], out)  # a copy: the other tests see the shared run as it was trained
-    assert cli_main(monkeypatch, "run", *TINY, "--set", "lr=0.001", "--force", "--out", str(out)) == 0, \
+    sac_only = [arg if arg != "sac,td3" else "sac" for arg in TINY]
+    assert cli_main(monkeypatch, "run", *sac_only, "--set", "lr=0.001", "--force", "--out", str(out)) == 0, \
         capsys.readouterr()
     for seed in (0, 1):
         run = store.run_dir(out, "smoke", "sac", "cartpole-swingup", seed)
@@ -150,3 +151,5 @@ def test_force_replaces_runs_with_the_new_configuration(tiny_run, tmp_path, monk
         assert json.loads((run / "status.json").read_text())["state"] == "done"
         assert sorted(pd.read_parquet(run / "evals.parquet")["step"].unique()) == [0, 200, 400]
         assert not (run / "lock.json").exists()
+    untouched = store.run_dir(out, "smoke", "td3", "cartpole-swingup", 0)  # not named, so not replaced
+    assert json.loads((untouched / "config.json").read_text())["config"]["lr"] == 0.0003
