@@ -1,11 +1,17 @@
+import io
 import sys
 import warnings
+from contextlib import redirect_stdout
 from pathlib import Path
 
 import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parent.parent
+# A tiny slice of the smoke suite: sac and td3 on cartpole-swingup, seeds 0 and 1, 100-step episodes,
+# 400 steps, evaluated at 0, 200 and 400 (the last evaluation saves a policy and a recording).
+TINY_RUN = ["--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup", "--steps", "400",
+            "--set", "eval_every=200", "--set", "init_steps=100", "--set", "episode_steps=100", "--workers", "2"]
 
 
 def harness_cmd(*args: str) -> list[str]:
@@ -34,3 +40,14 @@ def cli_main(monkeypatch, *args: str) -> int:
 @pytest.fixture(autouse=True)
 def one_thread():
     torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory) -> tuple[Path, str]:
+    """TINY_RUN trained once by `harness run`, for the tests of the command line and of recordings:
+    its results root and what it printed. Tests read it, or copy it before changing anything."""
+    out, printed = tmp_path_factory.mktemp("tiny-run"), io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, redirect_stdout(printed):
+        code = cli_main(mp, "run", *TINY_RUN, "--out", str(out))
+    assert code == 0, printed.getvalue()
+    return out, printed.getvalue()

@@ -1,34 +1,18 @@
 """The command line end to end, on a tiny slice of the smoke suite."""
 
-import io
 import json
 import shutil
-from contextlib import redirect_stdout
 
 import pandas as pd
 import pytest
 
-from conftest import cli_main
+from conftest import TINY_RUN, cli_main
 from harness import runstate, store
-
-TINY = ["--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup", "--steps", "400",
-        "--set", "eval_every=200", "--set", "init_steps=100", "--set", "episode_steps=100", "--workers", "2"]
-
 
 def one_line_error(capsys, *expected: str) -> None:
     err = capsys.readouterr().err
     assert all(text in err for text in expected), err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    """The tiny slice trained once, with what `harness run` printed (capsys is per test)."""
-    out, printed = tmp_path_factory.mktemp("results"), io.StringIO()
-    with pytest.MonkeyPatch.context() as mp, redirect_stdout(printed):
-        code = cli_main(mp, "run", *TINY, "--out", str(out))
-    assert code == 0, printed.getvalue()
-    return out, printed.getvalue()
 
 
 def test_run_writes_every_file_of_the_layout(tiny_run):
@@ -57,7 +41,7 @@ def test_run_writes_every_file_of_the_layout(tiny_run):
 
 def test_rerun_skips_done_runs(tiny_run, monkeypatch, capsys):
     out, _ = tiny_run
-    assert cli_main(monkeypatch, "run", *TINY, "--out", str(out)) == 0
+    assert cli_main(monkeypatch, "run", *TINY_RUN, "--out", str(out)) == 0
     printed = capsys.readouterr().out
     assert "0 run groups to train, 4 runs skipped" in " ".join(printed.split())
     assert printed.count(": done") == 4
@@ -76,7 +60,7 @@ def test_retry_failed_says_which_runs_it_leaves(tmp_path, monkeypatch, capsys):
 
 def test_changed_config_is_refused_with_the_difference(tiny_run, monkeypatch, capsys):
     out, _ = tiny_run
-    assert cli_main(monkeypatch, "run", *TINY, "--set", "lr=0.001", "--out", str(out)) == 2
+    assert cli_main(monkeypatch, "run", *TINY_RUN, "--set", "lr=0.001", "--out", str(out)) == 2
     one_line_error(capsys, "lr: 0.0003 -> 0.001", "--force")
 
 
@@ -135,14 +119,14 @@ def test_user_mistakes_are_one_line_and_exit_2(tmp_path, monkeypatch, capsys, ar
 def test_unwritable_results_folder(tmp_path, monkeypatch, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    assert cli_main(monkeypatch, "run", *TINY, "--out", str(blocker)) == 2
+    assert cli_main(monkeypatch, "run", *TINY_RUN, "--out", str(blocker)) == 2
     assert "cannot write results" in capsys.readouterr().err
 
 
 def test_force_replaces_runs_with_the_new_configuration(tiny_run, tmp_path, monkeypatch, capsys):
     out = tmp_path / "results"
     shutil.copytree(tiny_run[0], out)  # a copy: the other tests see the shared run as it was trained
-    sac_only = [arg if arg != "sac,td3" else "sac" for arg in TINY]
+    sac_only = [arg if arg != "sac,td3" else "sac" for arg in TINY_RUN]
     assert cli_main(monkeypatch, "run", *sac_only, "--set", "lr=0.001", "--force", "--out", str(out)) == 0, \
         capsys.readouterr()
     for seed in (0, 1):

@@ -31,6 +31,7 @@ def faults_per_update(mode: str) -> float:
     return float(out.stdout)
 
 
+@pytest.mark.slow  # two fresh processes, each importing torch and building a 5-seed SAC
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="mallopt and ru_minflt are glibc/Linux")
 def test_freed_activations_stop_page_faulting():
     # Measured here: about 1,400-1,900 minor faults per 5-seed update by default, 0-100 kept.

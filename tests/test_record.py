@@ -2,6 +2,7 @@
 
 import io
 import os
+import shutil
 import subprocess
 from collections import defaultdict
 from pathlib import Path
@@ -23,7 +24,7 @@ from harness.seeding import agent_streams
 
 EPISODE = 30  # control steps per episode in the in-process recordings
 EPISODES = 2
-TINY_EPISODE = 100  # episode_steps of the tiny suite the CLI records
+TINY_EPISODE = 100  # episode_steps of conftest's TINY_RUN, whose policies the CLI records
 
 
 def read(path: Path) -> tuple[object, dict[str, list], dict[str, list]]:
@@ -219,14 +220,11 @@ def test_height_field_is_a_mesh():
 
 
 @pytest.fixture(scope="module")
-def suite_dir(tmp_path_factory) -> Path:
-    """A tiny smoke suite: sac and td3 on cartpole-swingup, one seed, 400 steps, saved policies at step 400."""
+def suite_dir(tiny_run, tmp_path_factory) -> Path:
+    """A copy of conftest's tiny run (sac and td3, policies saved at step 400), for these tests to
+    record into."""
     out = tmp_path_factory.mktemp("results")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.chdir(out)
-        assert cli_main(mp, "run", "--suite", "smoke", "--agents", "sac,td3", "--tasks", "cartpole-swingup",
-                        "--seeds", "1", "--steps", "400", "--set", "eval_every=200", "--set", "init_steps=100",
-                        "--set", f"episode_steps={TINY_EPISODE}", "--set", "eval_episodes=1", "--out", str(out)) == 0
+    shutil.copytree(tiny_run[0] / "smoke", out / "smoke")
     return out / "smoke"
 
 
