@@ -123,6 +123,7 @@ def test_unwritable_results_folder(tmp_path, monkeypatch, capsys):
     assert "cannot write results" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # trains sac's half of the tiny slice again
 def test_force_replaces_runs_with_the_new_configuration(tiny_run, tmp_path, monkeypatch, capsys):
     out = tmp_path / "results"
     shutil.copytree(tiny_run[0], out)  # a copy: the other tests see the shared run as it was trained
