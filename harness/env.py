@@ -14,8 +14,9 @@ from harness import gl
 from harness.errors import unknown
 
 # Importing this module imports dm_control, setting MUJOCO_GL first unless the user set it (see
-# harness.gl): the one import in the harness that changes the process's state. It stays at import
-# because TASKS, which every suite and command line check reads, comes from dm_control's list.
+# harness.gl): the one harness module whose import changes the process's state, and so that of
+# every module that imports it (loop, policy, record, suite). It stays at import because TASKS,
+# which every suite and command line check reads, is dm_control's list.
 suite = gl.import_suite()
 
 TASKS = sorted(f"{d}-{t}" for d, t in suite.ALL_TASKS)
