@@ -20,3 +20,25 @@ def finite_lanes(module: nn.Module, lanes: int) -> torch.Tensor:
     for p in module.parameters():
         finite &= torch.isfinite(p.detach()).reshape(lanes, -1).all(1)
     return finite
+
+
+class ActorCriticLanes:
+    """What the harness asks of an agent about one seed, for agents that keep an `actor` and a
+    `critic` with every seed's weights stacked, and one noise generator per seed."""
+
+    actor: nn.Module
+    critic: nn.Module
+    generators: list[torch.Generator]
+
+    def finite(self) -> torch.Tensor:
+        """`[S]`: whether each seed's actor weights are finite (a diverged critic shows in its loss)."""
+        return finite_lanes(self.actor, len(self.generators))
+
+    def policy_state(self, lane: int) -> dict[str, dict[str, torch.Tensor]]:
+        """Seed `lane`'s actor and critic, for a policy file."""
+        lanes = len(self.generators)
+        return {"actor": lane_state(self.actor, lane, lanes), "critic": lane_state(self.critic, lane, lanes)}
+
+    def load_policy_state(self, state: dict[str, dict[str, torch.Tensor]]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])

@@ -15,7 +15,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from agents.lanes import finite_lanes, lane_state
+from agents.lanes import ActorCriticLanes
 from agents.nets import LaneMLP, TwinQ, lane_randn, polyak
 from agents.params import SHARED, Param, defaults
 
@@ -64,7 +64,7 @@ class Actor(torch.nn.Module):
         return torch.tanh(u), squashed_log_prob(u, mean, log_std)
 
 
-class SAC:
+class SAC(ActorCriticLanes):
     def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
                  cfg: dict, device: torch.device) -> None:
         """One lane per seed: `init` draws each seed's initial weights, `noise` its policy noise."""
@@ -162,19 +162,6 @@ class SAC:
         if self.alpha_opt is not None:
             parts["alpha_opt"] = self.alpha_opt
         return parts
-
-    def finite(self) -> torch.Tensor:
-        """`[S]`: whether each seed's actor weights are finite (a diverged critic shows in its loss)."""
-        return finite_lanes(self.actor, len(self.generators))
-
-    def policy_state(self, lane: int) -> dict[str, dict[str, torch.Tensor]]:
-        """Seed `lane`'s actor and critic, for a policy file."""
-        lanes = len(self.generators)
-        return {"actor": lane_state(self.actor, lane, lanes), "critic": lane_state(self.critic, lane, lanes)}
-
-    def load_policy_state(self, state: dict[str, dict[str, torch.Tensor]]) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
 
     @torch.no_grad()
     def explain(self, obs: torch.Tensor, action: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -9,7 +9,7 @@ import copy
 
 import torch
 
-from agents.lanes import finite_lanes, lane_state
+from agents.lanes import ActorCriticLanes
 from agents.nets import DeterministicActor, TwinQ, lane_randn, polyak
 from agents.params import SHARED, Param, defaults
 
@@ -24,7 +24,7 @@ PARAMS = {
 DEFAULTS = defaults(PARAMS)
 
 
-class TD3:
+class TD3(ActorCriticLanes):
     def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
                  cfg: dict, device: torch.device) -> None:
         """One lane per seed: `init` draws each seed's initial weights, `noise` its policy noise."""
@@ -92,19 +92,6 @@ class TD3:
             "critic_target": self.critic_target, "actor_opt": self.actor_opt,
             "critic_opt": self.critic_opt, "generators": self.generators, "updates": self.updates,
         }
-
-    def finite(self) -> torch.Tensor:
-        """`[S]`: whether each seed's actor weights are finite (a diverged critic shows in its loss)."""
-        return finite_lanes(self.actor, len(self.generators))
-
-    def policy_state(self, lane: int) -> dict[str, dict[str, torch.Tensor]]:
-        """Seed `lane`'s actor and critic, for a policy file."""
-        lanes = len(self.generators)
-        return {"actor": lane_state(self.actor, lane, lanes), "critic": lane_state(self.critic, lane, lanes)}
-
-    def load_policy_state(self, state: dict[str, dict[str, torch.Tensor]]) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
 
     def explain(self, obs: torch.Tensor, action: torch.Tensor) -> dict[str, torch.Tensor]:
         return {}  # a deterministic policy has no log-probability to show
