@@ -105,7 +105,7 @@ def run(
     ray_gpus: Annotated[float, typer.Option(help="GPUs per run group under Ray (with --device cuda)")] = 0.0,
 ) -> None:
     """Train every (agent, task, seed) of a suite that is not done yet; resumable."""
-    from harness import registry, scheduler
+    from harness import planning, registry, runner, scheduler
     from harness import suite as suites
     from harness.env import TASKS
 
@@ -135,7 +135,7 @@ def run(
     n_workers = scheduler.default_workers() if workers is None else workers
     if n_workers <= 0:
         raise UserError(f"--workers must be positive, got {n_workers}")
-    p = scheduler.plan(s, seed_ids, agent_names, task_names, overrides, root, force, retry_failed, device)
+    p = planning.plan(s, seed_ids, agent_names, task_names, overrides, root, force, retry_failed, device)
 
     table = Table(title=f"suite {s.name}: {len(p.groups)} run groups to train, {len(p.skipped)} runs skipped")
     for col in ("agent", "task", "seeds", "steps"):
@@ -147,11 +147,11 @@ def run(
         console.print(f"skip {line}")
     if dry_run:
         return
-    for path in scheduler.sweep_checkpoints(root, s.name, agent_names, task_names):
+    for path in planning.sweep_checkpoints(root, s.name, agent_names, task_names):
         console.print(f"removed {path}, left behind by a group whose runs are done", soft_wrap=True)
     if not p.groups:
         return
-    locked = scheduler.prepare(p.groups, force)
+    locked = planning.prepare(p.groups, force)
     if executor == "ray":
         from harness.ray_executor import run_ray
 
@@ -159,7 +159,7 @@ def run(
     else:
         errors, interrupted = scheduler.run_local(p.groups, min(n_workers, len(p.groups)), console, locked)
     console.print(f"results in {root / s.name}")
-    full = [e.removeprefix(scheduler.DISK_FULL_MARK) for e in errors if e.startswith(scheduler.DISK_FULL_MARK)]
+    full = [e.removeprefix(runner.DISK_FULL_MARK) for e in errors if e.startswith(runner.DISK_FULL_MARK)]
     if full:
         print(f"harness: error: {full[0]}; make space and run the same command to resume "
               "(every run keeps its last checkpoint)", file=sys.stderr)

@@ -18,7 +18,8 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from rich.console import Console
 
-from harness import lock, runstate, scheduler, store
+from harness import lock, runner, runstate, store
+from harness.display import Display
 from harness.errors import UserError
 from harness.loop import GroupSpec
 from harness.loop import Progress as LoopProgress
@@ -74,7 +75,7 @@ def train_task(spec: GroupSpec, board: "ray.actor.ActorHandle", threads: int) ->
 
     torch.set_num_threads(threads)
     relay = Relay(board)
-    return scheduler.run_group(spec, relay.put, relay.should_stop)
+    return runner.run_group(spec, relay.put, relay.should_stop)
 
 
 @ray.remote(num_cpus=0)
@@ -159,7 +160,7 @@ def run_ray(groups: list[GroupSpec], address: str | None, console: Console, lock
             num_cpus: float = 1.0, num_gpus: float = 0.0) -> tuple[list[str], bool]:
     """Run every group as a Ray task; returns the errors and whether it was interrupted.
 
-    Same contract as `scheduler.run_local`: the first Ctrl-C (or SIGTERM) cancels the groups
+    Same contract as `harness.scheduler.run_local`: the first Ctrl-C (or SIGTERM) cancels the groups
     that have not started and asks the others to checkpoint at the end of their episode; a
     second one cancels them all (they resume from their last checkpoint).
     """
@@ -198,7 +199,7 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
     previous = {sig: signal.signal(sig, lambda signum, _: stops.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with scheduler.Display(groups, console, locked) as display:
+        with Display(groups, console, locked) as display:
             while pending:
                 finished, pending = ray.wait(pending, num_returns=len(pending), timeout=0.25)
                 for p in ray.get(board.take.remote()):
@@ -212,7 +213,7 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
                         continue
                     except ray.exceptions.RayError as e:  # e.g. its worker or node lost once more than retried
                         error = f"{spec.name}: Ray task failed after up to {MAX_RETRIES} retries ({type(e).__name__})"
-                        scheduler.mark_failed(spec, f"Ray task failed ({type(e).__name__}); --retry-failed resumes "
+                        runner.mark_failed(spec, f"Ray task failed ({type(e).__name__}); --retry-failed resumes "
                                                     "from the last checkpoint")
                     if error:
                         display.fail(error)

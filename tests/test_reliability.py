@@ -25,7 +25,7 @@ import torch
 from conftest import cli_main, harness_cmd
 from harness import checkpoint, lock, store, suite
 from harness.loop import GroupSpec, train_group
-from harness.scheduler import plan
+from harness.planning import plan
 
 RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "2",
        "--steps", "1500", "--workers", "1", "--set", "eval_every=300", "--set", "episode_steps=100",

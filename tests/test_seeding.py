@@ -9,7 +9,7 @@ import torch
 
 from harness import config, runstate, seeding, store, suite
 from harness.errors import UserError
-from harness.scheduler import plan
+from harness.planning import plan
 
 SEEDS = range(10)
 
