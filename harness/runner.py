@@ -16,6 +16,7 @@ from harness.loop import Progress as LoopProgress
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 DISK_FULL_MARK = "disk full: "
 
+
 def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
               should_stop: Callable[[], bool]) -> str | None:
     """Train one group in a worker, sending its progress to the driver; returns None, or the
