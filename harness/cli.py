@@ -273,12 +273,18 @@ def report(
                                            "(0-1000, DMC's range, the same in every panel)")] = "task",
     seed: Annotated[int, typer.Option(help="random seed of the bootstrap")] = 0,
     reps: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
+    agents: Annotated[str | None, typer.Option(help="comma-separated agents to report (default: all in the "
+                                                     "folders)")] = None,
 ) -> None:
     """Tables, figures and report.md for one or more suites' results, finished or not."""
     from harness.report import write_report
 
+    names = None if agents is None else [n.strip() for n in agents.split(",") if n.strip()]
+    if names == []:
+        raise UserError("--agents names no agent; give a comma-separated list, e.g. sac,td3")
     target = out if out is not None else Path("reports") / directories[0].resolve().name
-    path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps, ylim=ylim)
+    path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps, ylim=ylim,
+                        agents=names)
     console.print(f"report in {path}")
 
 

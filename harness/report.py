@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 import pandas as pd
+import matplotlib
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
@@ -242,22 +243,32 @@ def aggregate_table(scores: pd.DataFrame, seed: int, reps: int) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["budget", "agent", "metric", "value", "ci_low", "ci_high", "n_tasks", "n_runs"])
 
 
-def improvement_table(scores: pd.DataFrame, seed: int, reps: int, base: str = "sac") -> pd.DataFrame:
-    """P(base > other) over the tasks both have data on at each budget, with stratified bootstrap CIs."""
+def comparisons(agents: Iterable[str], renamed: dict[str, tuple[list[str], list[str]]]) -> list[tuple[str, str]]:
+    """The pairs the probability of improvement compares: `sac` against every other agent, and the
+    arms an agent was split into by configuration (see `arms`) against each other, each pair once."""
+    names = ordered(agents)
+    pairs = [("sac", other) for other in names if other != "sac"] if "sac" in names else []
+    for _, members in renamed.values():
+        present = [a for a in members if a in names]
+        pairs += [(a, b) for i, a in enumerate(present) for b in present[i + 1:]]
+    return pairs
+
+
+def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, reps: int) -> pd.DataFrame:
+    """P(agent > other) for each pair over the tasks both have data on at each budget, with stratified
+    bootstrap CIs."""
     cols = ["budget", "agent", "other", "probability", "ci_low", "ci_high", "n_tasks"]
     rows = []
     for label, vals in snapshots(scores).items():
-        mine = task_scores(vals, base)
-        for other in ordered(vals["agent"].unique()):
-            if other == base:
-                continue
-            theirs = task_scores(vals, other)
+        for agent, other in pairs:
+            mine, theirs = task_scores(vals, agent), task_scores(vals, other)
             tasks = sorted(set(mine) & set(theirs))
             if not tasks:
                 continue
-            p, lo, hi = stats.probability_of_improvement_ci(
-                [mine[t] for t in tasks], [theirs[t] for t in tasks], rng_for(seed, f"poi/{label}/{other}"), reps)
-            rows.append({"budget": label, "agent": base, "other": other, "probability": p, "ci_low": lo,
+            rng = rng_for(seed, f"poi/{label}/{agent}/{other}")
+            p, lo, hi = stats.probability_of_improvement_ci([mine[t] for t in tasks], [theirs[t] for t in tasks],
+                                                            rng, reps)
+            rows.append({"budget": label, "agent": agent, "other": other, "probability": p, "ci_low": lo,
                          "ci_high": hi, "n_tasks": len(tasks)})
     return pd.DataFrame(rows, columns=cols)
 
@@ -422,10 +433,13 @@ def return_axis(ax: Axes, style: Style, title: str, lo: float, hi: float) -> Non
 
 
 def save(fig: Figure, figures: Path, name: str) -> str:
-    """Write name.png and name.svg; returns the PNG path relative to the report."""
+    """Write name.png and name.svg; returns the PNG path relative to the report. The SVG carries no
+    date and fixed element ids, so that the same results give the same file and a diff of a
+    regenerated report shows only what changed."""
     figures.mkdir(parents=True, exist_ok=True)
     fig.savefig(figures / f"{name}.png", dpi=110)
-    fig.savefig(figures / f"{name}.svg")
+    with matplotlib.rc_context({"svg.hashsalt": name}):
+        fig.savefig(figures / f"{name}.svg", metadata={"Date": None})
     return f"figures/{name}.png"
 
 
@@ -819,12 +833,16 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
         out += [f"### {title}", "",
                 md_table(["agent", *metrics, "tasks", "runs"], rows), ""]
     if len(poi):
+        pairs = len(poi[["agent", "other"]].drop_duplicates())
         out += ["### Probability of improvement", "",
-                "P(a run of `sac` scores higher than a run of the other agent), averaged over the tasks both have "
-                "(ties count ½); above 0.5 favours `sac`.", "",
-                md_table(["budget", "sac vs", "P(sac > other)", "95% CI", "tasks"],
-                         [[r.budget, r.other, f"{r.probability:.3f}", f"[{r.ci_low:.3f}, {r.ci_high:.3f}]", r.n_tasks]
-                          for r in poi.itertuples()]), ""]
+                "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½); "
+                f"above 0.5 favours A. 95% CIs from a stratified bootstrap. The table compares {pairs} "
+                f"pair{'s' if pairs != 1 else ''} at {poi['budget'].nunique()} budget"
+                f"{'s' if poi['budget'].nunique() != 1 else ''}: an interval that leaves out 0.5 somewhere among "
+                "them is less telling than one alone.", "",
+                md_table(["budget", "A", "B", "P(A > B)", "95% CI", "tasks"],
+                         [[r.budget, r.agent, r.other, f"{r.probability:.3f}", f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
+                           r.n_tasks] for r in poi.itertuples()]), ""]
     return out
 
 
@@ -954,12 +972,19 @@ def arms(runs: pd.DataFrame, directories: list[Path]) -> dict[str, tuple[list[st
     return out
 
 
-def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame],
-                                          dict[str, tuple[list[str], list[str]]]]:
+def merge(directories: list[Path], agents: list[str] | None = None) -> tuple[
+        pd.DataFrame, dict[str, pd.DataFrame], dict[str, tuple[list[str], list[str]]]]:
     """Runs and their rows (evals, train, values) from several results folders, as one, and the agents
     renamed into arms (`arms`) because their runs differ in configuration between folders. The same
-    run with the same configuration in two folders is kept once, the first folder's copy."""
+    run with the same configuration in two folders is kept once, the first folder's copy. `agents`,
+    where given, keeps only those agents' runs (named as in the folders, before any split into arms)."""
     runs = pd.concat([read_runs(d).assign(folder=i) for i, d in enumerate(directories)], ignore_index=True)
+    if agents is not None:
+        missing = sorted(set(agents) - set(runs["agent"]))
+        if missing:
+            raise UserError(f"--agents: no runs of {', '.join(missing)} in {', '.join(map(str, directories))} "
+                            f"(agents there: {', '.join(ordered(runs['agent'].unique()))})")
+        runs = runs[runs["agent"].isin(agents)].reset_index(drop=True)
     # A run not started yet has no configuration; where another folder holds it with one, it is
     # that folder's run, and must not become an arm of its own.
     known = runs["config_hash"].notna()
@@ -986,8 +1011,9 @@ def merge(directories: list[Path]) -> tuple[pd.DataFrame, dict[str, pd.DataFrame
 
 
 def write_report(directories: Path | list[Path], out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
-                 reps: int = 2000, ylim: str = "task") -> Path:
-    """Read one or more results folders and write report.md, figures/ and tables/ under `out`."""
+                 reps: int = 2000, ylim: str = "task", agents: list[str] | None = None) -> Path:
+    """Read one or more results folders and write report.md, figures/ and tables/ under `out`
+    (only `agents`' runs, where given)."""
     if band not in BANDS:
         raise UserError(f"--band must be one of {', '.join(BANDS)}, got {band!r}")
     if ylim not in YLIMS:
@@ -996,7 +1022,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         raise UserError(f"--reps must be positive, got {reps}")
     directories = [Path(d) for d in (directories if isinstance(directories, list) else [directories])]
     out = Path(out)
-    runs, rows, renamed = merge(directories)
+    runs, rows, renamed = merge(directories, agents)
     evals, train, values = rows["evals"], rows["train"], rows["values"]
     figures, tables = out / "figures", out / "tables"
     tables.mkdir(parents=True, exist_ok=True)
@@ -1022,7 +1048,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         scores = seed_scores(evals)
         perf = performance_table(scores, runs, refs)
         agg = aggregate_table(scores, seed, reps)
-        poi = improvement_table(scores, seed, reps)
+        poi = improvement_table(scores, comparisons(scores["agent"].unique(), renamed), seed, reps)
         written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi}
 
         curves = save(learning_curves_figure(scores, refs, style, per_seed), figures, "learning_curves")

@@ -159,6 +159,19 @@ def test_the_same_runs_with_another_configuration_in_two_folders_are_arms_of_the
     assert sorted(perf["agent"]) == arms and set(perf["n_seeds"]) == {2}  # each arm's own two seeds
     text = (out / "report.md").read_text()
     assert "each setting is an agent of its own here (`sac.lr-0.0003`, `sac.lr-0.001`)" in text
+    poi = pd.read_csv(out / "tables" / "probability_of_improvement.csv")
+    assert set(zip(poi["agent"], poi["other"])) == {tuple(arms)}  # the arms against each other, no `sac` left
+    assert "The table compares 1 pair at" in text
+
+
+def test_report_keeps_only_the_agents_asked_for(two_folders, tmp_path, monkeypatch, capsys):
+    folders = [str(two_folders / "sweep" / "study"), str(two_folders / "learned" / "study")]
+    out = tmp_path / "only-sac"
+    assert cli_main(monkeypatch, "report", *folders, "--agents", "sac", "--out", str(out), "--reps", "20") == 0
+    assert set(pd.read_csv(out / "tables" / "runs.csv")["agent"]) == {"sac"}
+    assert cli_main(monkeypatch, "report", *folders, "--agents", "sac,td3", "--out", str(out)) == 2
+    err = capsys.readouterr().err
+    assert "--agents: no runs of td3 in" in err and "Traceback" not in err
 
 
 def test_a_run_not_started_in_one_folder_is_not_an_arm(two_folders, tmp_path):
