@@ -273,6 +273,32 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: 
     return pd.DataFrame(rows, columns=cols)
 
 
+def pairs_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, reps: int) -> pd.DataFrame:
+    """Each pair task by task at the final evaluation: both sides' IQM with a percentile bootstrap
+    interval over seeds, the difference of means with a Welch t interval, and P(A > B) on that task."""
+    cols = ["task", "agent", "other", "step_agent", "step_other", "n_agent", "n_other", "iqm_agent", "iqm_agent_low", "iqm_agent_high",
+            "iqm_other", "iqm_other_low", "iqm_other_high", "mean_diff", "diff_low", "diff_high", "probability",
+            "p_low", "p_high"]
+    final = at_final(scores)
+    rows = []
+    for agent, other in pairs:
+        mine, theirs = task_scores(final, agent), task_scores(final, other)
+        for task in sorted(set(mine) & set(theirs)):
+            a, b = mine[task] * 1000.0, theirs[task] * 1000.0
+            steps = final[final["task"] == task].groupby("agent")["step"].max()
+            row = {"task": task, "agent": agent, "other": other, "step_agent": int(steps[agent]),
+                   "step_other": int(steps[other]), "n_agent": len(a), "n_other": len(b)}
+            for side, x in (("agent", a), ("other", b)):
+                lo, hi = stats.bootstrap_ci(x, stats.iqm, rng_for(seed, f"pair-iqm/{task}/{agent}/{other}/{side}"), reps)
+                row |= {f"iqm_{side}": float(stats.iqm(x)), f"iqm_{side}_low": lo, f"iqm_{side}_high": hi}
+            lo, hi = stats.welch_interval(a, b)
+            row |= {"mean_diff": float(a.mean() - b.mean()), "diff_low": lo, "diff_high": hi}
+            p, lo, hi = stats.probability_of_improvement_ci([a], [b], rng_for(seed, f"pair-poi/{task}/{agent}/{other}"),
+                                                            reps)
+            rows.append(row | {"probability": p, "p_low": lo, "p_high": hi})
+    return pd.DataFrame(rows, columns=cols)
+
+
 BANDS = {
     "ci": "95% Student-t CI of the mean across seeds",
     "std": "± 1 std across seeds",
@@ -816,6 +842,31 @@ def performance_section(perf: pd.DataFrame, protocol: dict[str, str]) -> list[st
     return out
 
 
+def pairs_section(pairs: pd.DataFrame) -> list[str]:
+    if pairs.empty:
+        return []
+
+    def interval(point: float, lo: float, hi: float, digits: int = 1) -> str:
+        return f"{point:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+    rows = [[r.task, r.agent, r.other, f"{r.step_agent:,}" if r.step_agent == r.step_other
+             else f"{r.step_agent:,} / {r.step_other:,}", f"{r.n_agent} / {r.n_other}",
+             interval(r.iqm_agent, r.iqm_agent_low, r.iqm_agent_high),
+             interval(r.iqm_other, r.iqm_other_low, r.iqm_other_high),
+             interval(r.mean_diff, r.diff_low, r.diff_high), interval(r.probability, r.p_low, r.p_high, 2)]
+            for r in pairs.itertuples()]
+    n = len(pairs)
+    return ["### Each pair, task by task", "",
+            "At each side's final evaluation, in return (not / 1000). IQM with a 95% percentile bootstrap interval "
+            "over seeds: with 5 seeds it covers about 0.9 of the time, not 0.95 (`tests/test_stats.py` measures "
+            "it). A − B is the difference of mean returns with a 95% Welch t interval, which keeps its coverage "
+            "at 5 seeds a side. P(A > B) on that task alone, with a bootstrap interval. "
+            f"The table makes {n} comparison{'s' if n != 1 else ''}: were A and B alike everywhere, about "
+            f"{0.05 * n:.1f} of its A − B intervals would still leave out 0 by chance alone.", "",
+            md_table(["task", "A", "B", "step", "seeds", "IQM of A", "IQM of B", "A − B (mean)", "P(A > B)"], rows),
+            ""]
+
+
 def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
     out = ["## Aggregates across tasks", "",
            "On return / 1000, by rliable's definitions: the mean and the median across tasks are of the per-task "
@@ -972,6 +1023,13 @@ def arms(runs: pd.DataFrame, directories: list[Path]) -> dict[str, tuple[list[st
     return out
 
 
+def published_for_arms(refs: pd.DataFrame, renamed: dict[str, tuple[list[str], list[str]]]) -> pd.DataFrame:
+    """Published numbers with each of an agent's arms (see `arms`) standing where the agent did: every
+    arm is the published agent run one way or another, so each is held against the same numbers."""
+    extra = [refs[refs["agent"] == agent].assign(agent=arm) for agent, (_, names) in renamed.items() for arm in names]
+    return pd.concat([refs[~refs["agent"].isin(list(renamed))], *extra], ignore_index=True)
+
+
 def merge(directories: list[Path], agents: list[str] | None = None) -> tuple[
         pd.DataFrame, dict[str, pd.DataFrame], dict[str, tuple[list[str], list[str]]]]:
     """Runs and their rows (evals, train, values) from several results folders, as one, and the agents
@@ -1040,16 +1098,18 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     for agent, (keys, names) in renamed.items():
         md += [f"`{agent}` ran with other settings of {', '.join(keys)} in one folder than in another, for the same "
                f"tasks and seeds: each setting is an agent of its own here ({', '.join(f'`{a}`' for a in names)}), "
-               "never mixed with another.", ""]
+               f"never mixed with another; each is compared with the numbers published for `{agent}`.", ""]
     if evals.empty:
         md += ["No evaluations have been written yet.", ""]
     else:
-        refs = reference.load()
+        refs = published_for_arms(reference.load(), renamed)
         scores = seed_scores(evals)
         perf = performance_table(scores, runs, refs)
         agg = aggregate_table(scores, seed, reps)
-        poi = improvement_table(scores, comparisons(scores["agent"].unique(), renamed), seed, reps)
-        written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi}
+        pairs = comparisons(scores["agent"].unique(), renamed)
+        poi = improvement_table(scores, pairs, seed, reps)
+        by_task = pairs_table(scores, pairs, seed, reps)
+        written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi, "pairs": by_task}
 
         curves = save(learning_curves_figure(scores, refs, style, per_seed), figures, "learning_curves")
         md += ["## Learning curves", "", image(curves, "learning curves"), "",
@@ -1060,7 +1120,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                "key where a source measured otherwise than we do), and a short line of each agent's colour for "
                "our mean at that step.", ""]
         md += performance_section(perf, protocol)
-        md += aggregates_section(agg, poi)
+        md += aggregates_section(agg, poi) + pairs_section(by_task)
         efficiency = save(sample_efficiency_figure(scores, seed, reps, style), figures, "sample_efficiency")
         profile = save(profile_figure(at_final(scores), seed, reps, style), figures, "performance_profile")
         md += ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",

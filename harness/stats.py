@@ -9,7 +9,7 @@ Every random draw takes a numpy Generator, so a report made twice from the same 
 from collections.abc import Callable
 
 import numpy as np
-from scipy.stats import trim_mean
+from scipy.stats import trim_mean, ttest_ind
 
 Statistic = Callable[..., np.ndarray]
 
@@ -68,6 +68,16 @@ def welch_z(mean_a: float, std_a: float, n_a: int, mean_b: float, std_b: float, 
         return float("nan")
     se = np.sqrt(std_a**2 / n_a + std_b**2 / n_b)
     return float((mean_a - mean_b) / se) if se > 0 else float("nan")
+
+
+def welch_interval(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """Student-t interval of mean(a) - mean(b) with Welch's degrees of freedom: unlike a percentile
+    bootstrap, it keeps its nominal coverage with 5 seeds a side (`tests/test_stats.py`). NaN with
+    fewer than 2 runs a side."""
+    if len(a) < 2 or len(b) < 2:
+        return float("nan"), float("nan")
+    ci = ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False).confidence_interval(level)
+    return float(ci.low), float(ci.high)
 
 
 def percentile_interval(samples: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:

@@ -331,3 +331,22 @@ def test_agents_of_one_report_never_share_a_colour():
     agents = ["sac", "sac.precision-bf16", "sac.precision-fp32", "td3"]
     colors = report.palette(agents)
     assert len(set(colors.values())) == len(agents) and colors["sac"] == report.COLORS["sac"]
+
+
+def test_each_pair_task_by_task(made):
+    import scipy.stats
+
+    out, _ = made
+    pairs = pd.read_csv(out / "tables" / "pairs.csv").set_index(["task", "agent", "other"])
+    row = pairs.loc[("cartpole-swingup", "sac", "td3")]
+    sac = np.array([800.5, 810.5, 820.5, 900.5])  # 300 + 500k/1000 + offset + 0.5, seeds 0-3
+    td3 = np.array([600.5, 610.5, 620.5])  # 100 + 500 + offset + 0.5; seed 3 never started
+    assert (row["n_agent"], row["n_other"], row["step_agent"]) == (4, 3, 500_000)
+    assert row["iqm_agent"] == pytest.approx((810.5 + 820.5) / 2) and row["iqm_other"] == pytest.approx(610.5)
+    assert row["mean_diff"] == pytest.approx(222.5)
+    # Welch: standard error from each side's own variance, Welch-Satterthwaite degrees of freedom.
+    va, vb = sac.var(ddof=1) / 4, td3.var(ddof=1) / 3
+    dof = (va + vb) ** 2 / (va**2 / 3 + vb**2 / 2)
+    half = scipy.stats.t.ppf(0.975, dof) * np.sqrt(va + vb)
+    assert (row["diff_low"], row["diff_high"]) == pytest.approx((222.5 - half, 222.5 + half))
+    assert row["probability"] == 1.0

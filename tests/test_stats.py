@@ -114,3 +114,23 @@ def test_bootstrap_ci_covers_the_true_mean_at_about_the_nominal_rate():
         lo, hi = stats.bootstrap_ci(x, stats.mean, boot_rng, reps=1000)
         covered += lo <= 5.0 <= hi
     assert 0.88 <= covered / trials <= 0.99
+
+
+def test_a_5_seed_iqm_bootstrap_interval_undercovers_as_the_report_says():
+    """The report's per-task IQM intervals say "about 0.9, not 0.95" at 5 seeds: this is that number."""
+    data_rng, boot_rng = np.random.default_rng(0), np.random.default_rng(1)
+    trials, covered = 1000, 0
+    for _ in range(trials):
+        lo, hi = stats.bootstrap_ci(data_rng.normal(0.0, 1.0, size=5), stats.iqm, boot_rng, reps=1000)
+        covered += lo <= 0.0 <= hi  # a symmetric distribution's interquartile mean is its centre
+    assert 0.86 <= covered / trials <= 0.93
+
+
+def test_the_welch_interval_keeps_its_coverage_with_5_seeds_a_side_and_unequal_spreads():
+    rng = np.random.default_rng(0)
+    trials, covered = 2000, 0
+    for _ in range(trials):
+        lo, hi = stats.welch_interval(rng.normal(3.0, 1.0, size=5), rng.normal(1.0, 4.0, size=5))
+        covered += lo <= 2.0 <= hi
+    assert 0.93 <= covered / trials <= 0.97
+    assert np.isnan(stats.welch_interval(np.array([1.0]), np.array([1.0, 2.0]))).all()
