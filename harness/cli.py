@@ -291,7 +291,7 @@ def export(
     checkpoints, policies and recordings stay behind. Safe to repeat as more runs finish."""
     if dest.resolve() == directory.resolve():
         raise UserError(f"{dest} is the results folder itself; give another folder")
-    copied, left = store.export_done(directory, dest)
+    copied, left = store.export_done(directory, dest, lambda run: runstate.state(run) == "done")
     size = sum(f.stat().st_size for run in copied for f in run.iterdir()) / 1e6
     console.print(f"copied {len(copied)} done runs ({size:.1f} MB) to {dest}; left out {len(left)} not done",
                   soft_wrap=True)

@@ -331,19 +331,20 @@ class RunGroup:
         return (f"{self.cfg['value_episodes']} episodes of the stochastic policy per evaluation, on the value_env "
                 "stream: the soft critic's Q(s0, a0) against their Monte Carlo soft return (values.parquet)")
 
-    def persist(self, state: str, note: str | None = None) -> None:
-        """Write every seed's parquet files and status; a failed seed keeps its failure."""
+    def persist(self, transition: Callable[[Path, int, float | None], None]) -> None:
+        """Write every seed's parquet files, then its status by `transition` (runstate's `progress`,
+        `stop` or `finish`); a failed seed keeps its failure."""
         for k, seed in enumerate(self.spec.seeds):
             run = self.spec.run_dir(seed)
             store.write_rows(run / "evals.parquet", self.evals[k], store.EVAL_SCHEMA)
             store.write_rows(run / "train.parquet", self.train[k], store.TRAIN_SCHEMA)
             store.write_rows(run / "values.parquet", self.values[k], store.VALUE_SCHEMA)
             last = [r["return"] for r in self.evals[k] if r["step"] == self.evals[k][-1]["step"]] if self.evals[k] else []
-            extra = {"last_eval_return": float(np.mean(last)) if last else None}
+            last_eval = float(np.mean(last)) if last else None
             if k in self.failed:
-                runstate.write(run, "failed", self.failed[k]["step"], reason=self.failed[k]["reason"], **extra)
+                runstate.fail(run, self.failed[k]["step"], self.failed[k]["reason"], last_eval)
             else:
-                runstate.write(run, state, self.step, **({"reason": note} if note else {}), **extra)
+                transition(run, self.step, last_eval)
 
     # -- training ----------------------------------------------------------------------------
 
@@ -414,7 +415,7 @@ class RunGroup:
             # nothing but its random generator, so a resume replays the same episodes.
             if self.ended.all() and self.step > 0 and (self.step >= next_ckpt or should_stop()):
                 self.save_checkpoint()
-                self.persist("running")
+                self.persist(runstate.progress)
                 next_ckpt = (self.step // ckpt_every + 1) * ckpt_every
                 if should_stop():
                     return False
@@ -568,12 +569,12 @@ def train_group(spec: GroupSpec, report: Callable[[Progress], None],
         report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"resumed at step {group.step}"))
     group.write_configs()
     for seed in spec.seeds:
-        runstate.write(spec.run_dir(seed), "running", group.step)
+        runstate.start(spec.run_dir(seed), group.step)
     if not group.train_loop(should_stop):
-        group.persist("pending", note=f"interrupted at step {group.step}; run again to resume")
+        group.persist(runstate.stop)
         report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"stopped at step {group.step}"))
         return False
-    group.persist("done")
+    group.persist(runstate.finish)
     group.save_policies()
     checkpoint.remove(spec.checkpoint_path)
     report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event="done"))

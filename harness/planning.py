@@ -46,7 +46,7 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
                     if not force:
                         raise UserError(f"{e}; use --force to replace the run") from None
                     old = None
-                state = runstate.read(run)["state"]
+                state = runstate.state(run)
                 if old is not None and old.get("config_hash") != config_hash(cfg) and not force:
                     raise UserError(
                         f"{run} holds results of a different configuration ({config_diff(old['config'], cfg)}); "
@@ -79,7 +79,7 @@ def sweep_checkpoints(root: Path, suite: str, agents: list[str], tasks: list[str
         for task in tasks:
             for path, seeds in store.group_checkpoints(root, suite, agent, task):
                 runs = [store.run_dir(root, suite, agent, task, s) for s in seeds]
-                if all(runstate.read(r)["state"] == "done" and lock.holder(r) is None for r in runs):
+                if all(runstate.state(r) == "done" and lock.holder(r) is None for r in runs):
                     shutil.rmtree(path, ignore_errors=True)
                     removed.append(path)
     return removed
@@ -103,7 +103,7 @@ def prepare(groups: list[GroupSpec], force: bool) -> list[Path]:
                         elif child.name not in (lock.NAME, lock.GUARD):
                             child.unlink()
                     checkpoint.remove(g.checkpoint_path)
-                runstate.write(run, "pending", runstate.read(run)["step"])
+                runstate.queue(run)
             except OSError as e:
                 for r in locked:
                     lock.release(r)

@@ -18,7 +18,7 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from rich.console import Console
 
-from harness import lock, runner, runstate, store
+from harness import lock, runner, runstate
 from harness.display import Display
 from harness.errors import UserError
 from harness.loop import GroupSpec
@@ -234,10 +234,7 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    for spec in cancelled:  # one cancelled just as it started may have said "running"
+    for spec in cancelled:
         for seed in spec.seeds:
-            status = store.read_json(spec.run_dir(seed) / "status.json") or {}
-            if status.get("state") == "running":
-                runstate.write(spec.run_dir(seed), "pending", status.get("step", 0),
-                                   reason="interrupted; run again to resume")
+            runstate.release(spec.run_dir(seed))
     return display.errors, stopping

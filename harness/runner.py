@@ -72,9 +72,7 @@ def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
 
 def mark_failed(spec: GroupSpec, reason: str) -> None:
     for seed in spec.seeds:
-        status = runstate.read(spec.run_dir(seed))
-        if status["state"] != "failed":
-            try:
-                runstate.write(spec.run_dir(seed), "failed", status["step"], reason=reason)
-            except OSError:
-                pass  # unwritable (a full disk): it reads as interrupted, and resumes
+        try:
+            runstate.crash(spec.run_dir(seed), reason)
+        except OSError:
+            pass  # unwritable (a full disk): it reads as interrupted, and resumes

@@ -4,10 +4,12 @@
     running      a live process holds its lock and trains it
     interrupted  status.json says running, but no live process holds the lock (killed): resumable
     done         trained to its step count
-    failed       a seed diverged (reason says where); `run --retry-failed` trains it again
+    failed       a seed diverged or its worker raised (reason says); `run --retry-failed` trains it again
     unknown      no readable status.json
 
-`interrupted` and `unknown` are never written: they are what a reader sees.
+`interrupted` and `unknown` are never written: they are what a reader sees. status.json is
+written only by the transitions below, one per event of a run's life, each with the fields
+that event knows.
 """
 
 from datetime import datetime, timezone
@@ -19,9 +21,56 @@ WRITTEN = ("pending", "running", "done", "failed")
 STATES = ("pending", "running", "interrupted", "done", "failed", "unknown")
 
 
-def write(run: Path, state: str, step: int, **extra: object) -> None:
-    if state not in WRITTEN:
-        raise ValueError(f"cannot write run state {state!r}; written states: {', '.join(WRITTEN)}")
+def queue(run: Path) -> None:
+    """This process planned the run and holds its lock: pending at the step it reached (a failed
+    one too, for `--retry-failed`), without the reason or evaluation of its last state."""
+    _write(run, "pending", read(run)["step"])
+
+
+def start(run: Path, step: int) -> None:
+    """Its group's loop starts training it, from `step` (0, or its group's checkpoint)."""
+    _write(run, "running", step)
+
+
+def progress(run: Path, step: int, last_eval_return: float | None) -> None:
+    """Its group checkpointed at `step` and trains on."""
+    _write(run, "running", step, last_eval_return=last_eval_return)
+
+
+def stop(run: Path, step: int, last_eval_return: float | None) -> None:
+    """Its group was asked to stop and checkpointed at `step`: pending, resumable from there."""
+    _write(run, "pending", step, reason=f"interrupted at step {step}; run again to resume",
+           last_eval_return=last_eval_return)
+
+
+def finish(run: Path, step: int, last_eval_return: float | None) -> None:
+    """Trained to its step count."""
+    _write(run, "done", step, last_eval_return=last_eval_return)
+
+
+def fail(run: Path, step: int, reason: str, last_eval_return: float | None) -> None:
+    """The seed diverged at `step`. Its group trains on without it and writes this in place of each
+    of its later transitions, so the failure stays."""
+    _write(run, "failed", step, reason=reason, last_eval_return=last_eval_return)
+
+
+def crash(run: Path, reason: str) -> None:
+    """The worker training the run raised, or Ray lost it: failed at the step it reached, for
+    `--retry-failed`; a seed that diverged before keeps its own reason."""
+    st = read(run)
+    if st["state"] != "failed":
+        _write(run, "failed", st["step"], reason=reason)
+
+
+def release(run: Path) -> None:
+    """Its group was cancelled before it trained (a Ray task just starting may have said running
+    already): a run that says running is pending again at its step; any other stays as it is."""
+    st = read(run)
+    if st["state"] in ("running", "interrupted"):
+        _write(run, "pending", st["step"], reason="interrupted; run again to resume")
+
+
+def _write(run: Path, state: str, step: int, **extra: object) -> None:
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
     store.write_json(run / "status.json", {"state": state, "step": step, "updated": now, **extra})
 
@@ -38,6 +87,11 @@ def read(run: Path) -> dict:
     if st["state"] == "running" and lock.holder(run) is None:
         return {**st, "state": "interrupted", "reason": "no live owner; run the same command to resume"}
     return st
+
+
+def state(run: Path) -> str:
+    """The run's state as a reader sees it."""
+    return read(run)["state"]
 
 
 def problem_with(st: dict) -> str | None:

@@ -232,16 +232,17 @@ LATER_FILES = ("values.parquet",)  # results files of runs made since they exist
 SCHEMAS = {"evals": EVAL_SCHEMA, "train": TRAIN_SCHEMA, "values": VALUE_SCHEMA}
 
 
-def export_done(root: Path, dest: Path) -> tuple[list[Path], list[Path]]:
+def export_done(root: Path, dest: Path, done: Callable[[Path], bool]) -> tuple[list[Path], list[Path]]:
     """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
     policies and recordings behind: what a results commit needs. Returns (copied, not done) runs;
-    a done run missing one of the files is left out with a warning naming it."""
+    a done run missing one of the files is left out with a warning naming it. `done(run)` says
+    whether a run is done: runstate's to decide, and runstate imports this module."""
     if Path(dest).exists() and not Path(dest).is_dir():
         raise UserError(f"{dest} is a file; export writes a folder of runs, give a folder")
     check_tree(dest)
     copied, left = [], []
     for run in run_dirs(root):
-        if (read_json(run / "status.json") or {}).get("state") != "done":
+        if not done(run):
             left.append(run)
             continue
         missing = [name for name in RESULT_FILES if not (run / name).is_file()]

@@ -48,8 +48,8 @@ def test_rerun_skips_done_runs(tiny_run, monkeypatch, capsys):
 
 
 def test_retry_failed_says_which_runs_it_leaves(tmp_path, monkeypatch, capsys):
-    for seed, state in ((0, "failed"), (1, "pending")):
-        runstate.write(store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", seed), state, 0)
+    runstate.crash(store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 0), "RuntimeError: boom")
+    runstate.queue(store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1))
     args = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "3"]
     assert cli_main(monkeypatch, *args, "--retry-failed", "--dry-run", "--out", str(tmp_path)) == 0
     printed = " ".join(capsys.readouterr().out.split())
@@ -75,7 +75,7 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path, monkeypatch, c
     suite_dir = tmp_path / "smoke"
     shutil.copytree(out / "smoke", suite_dir)
     unfinished = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
-    runstate.write(unfinished, "pending", 200)
+    runstate.stop(unfinished, 200, None)
     dest = tmp_path / "committed"
 
     assert cli_main(monkeypatch, "export", str(suite_dir), str(dest)) == 0

@@ -23,7 +23,7 @@ import pytest
 import torch
 
 from conftest import cli_main, harness_cmd
-from harness import checkpoint, lock, store, suite
+from harness import checkpoint, lock, runstate, store, suite
 from harness.loop import GroupSpec, train_group
 from harness.planning import plan
 
@@ -161,6 +161,47 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
     assert json.loads((run / lock.NAME).read_text())["pid"] == os.getpid()
     lock.release(run)
     assert not (run / lock.NAME).exists()
+
+
+def test_each_transition_writes_what_its_event_knows_and_keeps_what_it_does_not_apply_to(tmp_path):
+    run = tmp_path / "run"
+
+    def status() -> dict:
+        written = store.read_json(run / "status.json")
+        assert written.pop("updated")
+        return written
+
+    runstate.queue(run)
+    assert status() == {"state": "pending", "step": 0}
+    runstate.start(run, 200)
+    assert status() == {"state": "running", "step": 200}
+    runstate.progress(run, 400, 12.5)
+    assert status() == {"state": "running", "step": 400, "last_eval_return": 12.5}
+    runstate.stop(run, 600, None)
+    assert status() == {"state": "pending", "step": 600, "reason": "interrupted at step 600; run again to resume",
+                        "last_eval_return": None}
+    runstate.queue(run)  # planned again: the stop's reason and evaluation are the last state's
+    assert status() == {"state": "pending", "step": 600}
+    runstate.fail(run, 650, "diverged at step 650: non-finite actions", 3.0)
+    runstate.crash(run, "RuntimeError: later")  # the group's crash after a seed diverged
+    assert status() == {"state": "failed", "step": 650, "reason": "diverged at step 650: non-finite actions",
+                        "last_eval_return": 3.0}
+    runstate.start(run, 600)
+    runstate.crash(run, "RuntimeError: boom")
+    assert status() == {"state": "failed", "step": 600, "reason": "RuntimeError: boom"}
+    runstate.release(run)  # only a run that says running goes back
+    assert status()["state"] == "failed"
+    for held in (True, False):
+        runstate.start(run, 800)
+        if held:
+            assert lock.acquire(run) is None
+        assert runstate.state(run) == ("running" if held else "interrupted")
+        runstate.release(run)
+        lock.release(run)
+        assert status() == {"state": "pending", "step": 800, "reason": "interrupted; run again to resume"}
+    runstate.finish(run, 1000, 7.5)
+    runstate.release(run)
+    assert status() == {"state": "done", "step": 1000, "last_eval_return": 7.5}
 
 
 def whole(array: checkpoint.NpyFile) -> np.ndarray:

@@ -43,7 +43,7 @@ def make_suite(root: Path) -> Path:
                 meta["starts"] = [{**START, "step": 0}, {**START, "step": RESUMED}]
             store.write_json(run / "config.json", meta)
             if (agent, task, seed) == ("td3", "cartpole-swingup", 3):
-                runstate.write(run, "pending", 0)
+                runstate.queue(run)
                 continue
             last = 300_000 if (agent, task, seed) == ("td3", "reacher-easy", 3) else 500_000
             evals = [{"agent": agent, "task": task, "seed": seed, "step": step, "episode": ep,
@@ -57,7 +57,7 @@ def make_suite(root: Path) -> Path:
                      for i, step in enumerate(range(1000, last + 1, 5000))]
             store.write_rows(run / "evals.parquet", evals, store.EVAL_SCHEMA)
             store.write_rows(run / "train.parquet", train, store.TRAIN_SCHEMA)
-            runstate.write(run, "running" if last < 500_000 else "done", last)
+            (runstate.progress if last < 500_000 else runstate.finish)(run, last, None)
     return root / SUITE
 
 

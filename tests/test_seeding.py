@@ -58,7 +58,7 @@ def test_a_run_made_with_the_old_streams_is_not_mixed_with_new_ones(tmp_path):
     run = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 0)
     run.mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"config": old, "config_hash": config.config_hash(old)}))
-    runstate.write(run, "done", cfg["steps"])
+    runstate.finish(run, cfg["steps"], None)
     with pytest.raises(UserError, match=f"seeding: None -> '{seeding.SCHEME}'"):
         plan(smoke, [0], ["sac"], ["cartpole-swingup"], {}, tmp_path, False, False, "cpu")
 

@@ -175,6 +175,6 @@ def test_a_run_not_started_in_one_folder_is_not_an_arm(two_folders, tmp_path):
     pending = store.run_dir(tmp_path / "other", "study", "sac", "cartpole-swingup", 1)
     shutil.rmtree(pending)
     pending.mkdir()
-    runstate.write(pending, "pending", step=0)
+    runstate.queue(pending)
     runs, _, _ = report.merge([two_folders / "learned" / "study", other])
     assert sorted(runs["agent"]) == ["sac.lr-0.0003", "sac.lr-0.0003", "sac.lr-0.001"]
