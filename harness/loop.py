@@ -531,7 +531,7 @@ class RunGroup:
             if k in self.failed:
                 continue
             seed, began = spec.seeds[k], time.perf_counter()
-            path = spec.run_dir(seed) / "rollouts" / f"step_{self.step}.rrd"
+            path = store.rollout_path(spec.run_dir(seed), self.step)
             capture.rollout.about = (
                 f"Episode 0 of the evaluation at step {self.step} of {spec.agent}/{spec.task}/seed={seed}, recorded "
                 f"while it was scored: its return, {float(result[k, 0, 0])!r}, is the evals.parquet row with step "
@@ -550,7 +550,7 @@ class RunGroup:
     def save_policies(self) -> None:
         for k, seed in enumerate(self.spec.seeds):
             if k not in self.failed:
-                policy.save(self.spec.run_dir(seed) / "policy" / f"step_{self.step}.pt", self.agent, k)
+                policy.save(store.policy_path(self.spec.run_dir(seed), self.step), self.agent, k)
 
 
 def train_group(spec: GroupSpec, report: Callable[[Progress], None],

@@ -18,21 +18,16 @@ def save(path: Path, agent: Agent, lane: int) -> None:
     checkpoint.write_file(path, agent.policy_state(lane))
 
 
-def steps(run: Path) -> list[int]:
-    """Steps at which `run` saved a policy, ascending."""
-    return sorted(int(p.stem.removeprefix("step_")) for p in (run / "policy").glob("step_*.pt"))
-
-
 def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent, int]:
     """A single-seed agent holding the policy a run saved at `step` (default: the latest)."""
     meta = store.read_config(run)
-    saved = steps(run)
+    saved = store.policy_steps(run)
     if meta is None or not saved:
         raise UserError(f"no saved policy under {run}")
     step = saved[-1] if step is None else step
     if step not in saved:
         raise UserError(f"no policy saved at step {step} in {run}; saved steps: {', '.join(map(str, saved))}")
-    state = checkpoint.read_file(run / "policy" / f"step_{step}.pt")
+    state = checkpoint.read_file(store.policy_path(run, step))
     if state is None:
         raise UserError(f"policy file for step {step} in {run} is unreadable")
     where = str(run / "config.json")
@@ -45,5 +40,5 @@ def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent
                                           torch.device(device))
         agent.load_policy_state(state)
     except (KeyError, TypeError, RuntimeError) as e:
-        raise UserError(f"{run / 'policy' / f'step_{step}.pt'} does not fit {where}: {e}".splitlines()[0]) from None
+        raise UserError(f"{store.policy_path(run, step)} does not fit {where}: {e}".splitlines()[0]) from None
     return agent, step

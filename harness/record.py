@@ -422,7 +422,7 @@ def load_player(run: Path, step: int | None) -> tuple[Agent, Env, dict, int]:
 def record_run(run: Path, step: int | None = None, out: Path | None = None, episodes: int = 1) -> Summary:
     """Record a run's saved policy (default: the latest) to `out`, by default <run>/rollouts/step_<N>.rrd."""
     agent, env, meta, step = load_player(run, step)
-    path = out or run / "rollouts" / f"step_{step}.rrd"
+    path = out or store.rollout_path(run, step)
     recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}"
     return record_rollouts({meta["agent"]: (agent, env)}, path, f"harness-{meta.get('suite', 'results')}",
                            recording_id, episodes)
@@ -432,7 +432,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
                    episodes: int = 1) -> Summary:
     """Every agent with a saved policy for (task, seed) under a suite folder, from the same initial states."""
     split_task(task)
-    runs = [r for r in sorted((directory / "runs").glob(f"agent=*/task={task}/seed={seed}")) if policy.steps(r)]
+    runs = [r for r in store.runs_of(directory, task, seed) if store.policy_steps(r)]
     if not runs:
         raise UserError(f"no saved policies for task {task} seed {seed} under {directory}")
     players, steps = {}, []
@@ -440,7 +440,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
         agent, env, meta, n = load_player(run, step)
         players[meta["agent"]] = (agent, env)
         steps.append(f"{meta['agent']}={n}")
-    path = out or directory / "rollouts" / f"compare_{task}_seed={seed}_step_{'latest' if step is None else step}.rrd"
+    path = out or store.compare_rollout_path(directory, task, seed, step)
     recording_id = f"compare/{task}/seed={seed}/{','.join(steps)}"
     return record_rollouts(players, path, f"harness-{meta.get('suite', 'results')}", recording_id, episodes)
 
@@ -451,10 +451,9 @@ def find_run(directory: Path, agent: str, task: str, seed: int) -> Path:
     agents = sorted({store.run_id(r)[0] for r in store.run_dirs(directory)})
     if agent not in agents:
         raise unknown("agent", agent, agents)
-    run = directory / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
+    run = store.run_in(directory, agent, task, seed)
     if not run.is_dir():
-        have = sorted(p.relative_to(directory / "runs").as_posix()
-                      for p in (directory / "runs").glob(f"agent=*/task={task}/seed=*"))
+        have = [f"{a}/{t}/seed={s}" for a, t, s in map(store.run_id, store.runs_of(directory, task))]
         raise UserError(f"no run {agent}/{task}/seed={seed} under {directory}"
                         + (f"; runs of {task}: {', '.join(have)}" if have else ""))
     return run

@@ -1,7 +1,10 @@
 """How runs are stored: the folder layout, the parquet schemas, and atomic writes.
 
     <root>/<suite>/runs/agent=<a>/task=<t>/seed=<s>/
-        config.json  evals.parquet  train.parquet  values.parquet  status.json  policy/  rollouts/
+        config.json  evals.parquet  train.parquet  values.parquet  status.json
+        policy/step_<N>.pt  rollouts/step_<N>.rrd
+    <root>/<suite>/rollouts/compare_<t>_seed=<s>_step_<N or latest>.rrd
+    <root>/<suite>/checkpoints/<agent>_<task>_seeds=<s,...>/
     <root>/<suite>/logs/<agent>_<task>.log
 
 Every file is written to a temporary file in the same folder and moved into place with
@@ -64,7 +67,31 @@ PACKAGES = ("torch", "dm-control", "mujoco", "numpy", "pandas", "pyarrow", "reru
 
 
 def run_dir(root: Path, suite: str, agent: str, task: str, seed: int) -> Path:
-    return Path(root) / suite / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
+    return run_in(Path(root) / suite, agent, task, seed)
+
+
+def run_in(directory: Path, agent: str, task: str, seed: int) -> Path:
+    """The run folder of (agent, task, seed) under a suite's results folder."""
+    return Path(directory) / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
+
+
+def policy_path(run: Path, step: int) -> Path:
+    return Path(run) / "policy" / f"step_{step}.pt"
+
+
+def policy_steps(run: Path) -> list[int]:
+    """Steps at which `run` saved a policy, ascending."""
+    return sorted(int(p.stem.removeprefix("step_")) for p in (Path(run) / "policy").glob("step_*.pt"))
+
+
+def rollout_path(run: Path, step: int) -> Path:
+    """Where a recording of the run's policy at `step` goes: the final evaluation's, or `record`'s."""
+    return Path(run) / "rollouts" / f"step_{step}.rrd"
+
+
+def compare_rollout_path(directory: Path, task: str, seed: int, step: int | None) -> Path:
+    """Where `record --compare` puts every agent's policy for (task, seed) at `step` (None: the latest)."""
+    return Path(directory) / "rollouts" / f"compare_{task}_seed={seed}_step_{'latest' if step is None else step}.rrd"
 
 
 def checkpoint_dir(root: Path, suite: str, agent: str, task: str, seeds: list[int]) -> Path:
@@ -209,6 +236,13 @@ def run_id(run: Path) -> tuple[str, str, int] | None:
     """(agent, task, seed) from a run folder's last three names, or None if they are not a run's."""
     match = RUN_PARTS.fullmatch("/".join(Path(run).parts[-3:]))
     return (match[1], match[2], int(match[3])) if match else None
+
+
+def runs_of(directory: Path, task: str, seed: int | None = None) -> list[Path]:
+    """Every agent's run folders of `task` (and `seed`, where given) under a suite's results folder;
+    folders whose names are not a run's are left out, as `run_dirs` leaves them out."""
+    found = (Path(directory) / "runs").glob(f"agent=*/task={task}/seed={'*' if seed is None else seed}")
+    return [path for path in sorted(found) if run_id(path) is not None and path.is_dir()]
 
 
 def run_dirs(root: Path) -> list[Path]:
