@@ -25,8 +25,10 @@ LOOP_PARAMS = {
     "batch_size": Param(256, 1, 65_536, doc="transitions per minibatch", source=SAC_TABLE_1),
     "replay_size": Param(1_000_000, 1, 10_000_000, doc="transitions the replay buffer holds", source=SAC_TABLE_1),
     "updates_per_step": Param(1, 1, 1000, doc="gradient updates per environment step", source=SAC_TABLE_1),
-    "precision": Param("fp32", choices=("fp32", "bf16"),
-                       doc="arithmetic of updates and actions: fp32, or bf16 autocast"),
+    # `auto` never reaches a run's configuration: planning makes it fp32 or bf16 (harness/precision.py).
+    "precision": Param("auto", choices=("auto", "fp32", "bf16"),
+                       doc="arithmetic of updates and actions: fp32, bf16 autocast, or auto: bf16 where the "
+                           "training device has native bf16 matrix units (AMX, CUDA capability 8.0+), else fp32"),
     "checkpoint_every": Param(0, 0, MAX_STEPS, doc="environment steps between checkpoints; 0: at each evaluation"),
     # A soft critic (SAC's) is evaluated by playing its stochastic policy and measuring by Monte
     # Carlo the soft return its Q estimates; agents with a plain critic need none.

@@ -6,7 +6,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness import checkpoint, lock, runstate, store
+from harness import checkpoint, lock, precision, runstate, store
 from harness.config import config_hash
 from harness.errors import UserError
 from harness.loop import GroupSpec
@@ -35,7 +35,9 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
     groups, skipped = [], []
     for agent in agents:
         for task in tasks:
-            cfg = suite.config(agent, task, overrides)
+            # Here, where the device is known and before any hash is taken: stored configurations,
+            # their hashes and the loop see fp32 or bf16, never auto.
+            cfg = precision.concrete(suite.config(agent, task, overrides), device)
             todo = []
             for seed in seeds:
                 run = store.run_dir(root, suite.name, agent, task, seed)

@@ -19,7 +19,7 @@ from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
-        "batch_size": 16, "hidden": 16, "record": False}
+        "batch_size": 16, "hidden": 16, "record": False, "precision": "fp32"}
 
 
 def one_line_error(capsys, *expected: str) -> str:

@@ -9,7 +9,7 @@ from harness.loop import GroupSpec, train_group
 pytestmark = pytest.mark.slow  # three agents, each trained alone and in a group
 
 SETTINGS = {"steps": 600, "eval_every": 300, "eval_episodes": 1, "episode_steps": 100,
-            "init_steps": 200, "batch_size": 32, "hidden": 32}
+            "init_steps": 200, "batch_size": 32, "hidden": 32, "precision": "fp32"}
 
 
 @pytest.mark.parametrize("agent", ["sac", "td3", "ddpg"])

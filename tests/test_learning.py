@@ -14,7 +14,7 @@ from harness import store, suite
 from harness.loop import GroupSpec, train_group
 
 SETTINGS = {"eval_every": 4000, "eval_episodes": 3, "episode_steps": 200, "init_steps": 1000,
-            "hidden": 64, "batch_size": 128, "lr": 1e-3, "replay_size": 12_000}
+            "hidden": 64, "batch_size": 128, "lr": 1e-3, "replay_size": 12_000, "precision": "fp32"}
 
 
 @pytest.mark.slow

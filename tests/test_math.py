@@ -330,7 +330,7 @@ def test_a_soft_critic_is_measured_on_its_own_policy_and_a_plain_one_is_not(tmp_
     from harness.loop import GroupSpec, train_group
 
     settings = {"steps": 200, "eval_every": 100, "eval_episodes": 1, "episode_steps": 50, "init_steps": 100,
-                "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 3}
+                "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 3, "precision": "fp32"}
     for agent in ("sac", "td3"):
         cfg = suite.load("smoke").config(agent, "cartpole-swingup", settings)
         train_group(GroupSpec("smoke", agent, "cartpole-swingup", [0, 1], cfg, tmp_path), lambda p: None)

@@ -17,7 +17,7 @@ NAME = "my_sac:ScaledEntropySAC"
 RUN_NAME = "my_sac.ScaledEntropySAC"  # its results folder's name
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
-        "hidden": 32, "batch_size": 32, "value_episodes": 1}
+        "hidden": 32, "batch_size": 32, "value_episodes": 1, "precision": "fp32"}
 
 
 def sets(settings: dict) -> list[str]:

@@ -32,7 +32,7 @@ pytestmark = pytest.mark.slow
 
 RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "2",
        "--steps", "1000", "--set", "eval_every=200", "--set", "episode_steps=100", "--set", "init_steps=100",
-       "--set", "hidden=32", "--set", "batch_size=32"]
+       "--set", "hidden=32", "--set", "batch_size=32", "--set", "precision=fp32"]
 
 
 @dataclass

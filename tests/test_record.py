@@ -303,7 +303,7 @@ def test_the_final_recording_is_a_scored_evaluation_episode(tmp_path, agent):
     from harness.loop import GroupSpec, train_group
 
     settings = {"steps": 300, "eval_every": 150, "eval_episodes": 3, "episode_steps": 50, "init_steps": 100,
-                "batch_size": 16, "hidden": 16}
+                "batch_size": 16, "hidden": 16, "precision": "fp32"}
     cfg = suite.load("smoke").config(agent, "cartpole-swingup", settings)
     train_group(GroupSpec("smoke", agent, "cartpole-swingup", [0, 1], cfg, tmp_path), lambda p: None)
     for seed in (0, 1):

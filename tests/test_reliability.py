@@ -29,7 +29,7 @@ from harness.planning import plan
 
 RUN = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "2",
        "--steps", "1500", "--workers", "1", "--set", "eval_every=300", "--set", "episode_steps=100",
-       "--set", "init_steps=200", "--set", "hidden=32", "--set", "batch_size=32",
+       "--set", "init_steps=200", "--set", "hidden=32", "--set", "batch_size=32", "--set", "precision=fp32",
        # A replay of 500 transitions wraps at step 500, before the first checkpoint (600): every
        # resume below restores a buffer that has wrapped.
        "--set", "replay_size=500"]
@@ -318,7 +318,7 @@ def test_a_diverging_seed_fails_alone_and_retry_failed_picks_it(tmp_path, monkey
 
     monkeypatch.setattr(SAC, "update", poisoned)
     settings = {"steps": 600, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
-                "hidden": 32, "batch_size": 32}
+                "hidden": 32, "batch_size": 32, "precision": "fp32"}
     cfg = suite.load("smoke").config("sac", "cartpole-swingup", settings)
     train_group(GroupSpec("smoke", "sac", "cartpole-swingup", [0, 1], cfg, tmp_path), lambda p: None)
     good, bad = runs(tmp_path)
@@ -357,7 +357,7 @@ def test_an_older_checkpoint_format_is_a_clear_error(tmp_path):
     from harness.errors import UserError
     from harness.loop import RunGroup
 
-    cfg = suite.load("smoke").config("sac", "cartpole-swingup", {"steps": 400, "hidden": 16})
+    cfg = suite.load("smoke").config("sac", "cartpole-swingup", {"steps": 400, "hidden": 16, "precision": "fp32"})
     group = RunGroup(GroupSpec("smoke", "sac", "cartpole-swingup", [0], cfg, tmp_path), lambda p: None)
     checkpoint.save(group.spec.checkpoint_path, {"config_hash": group.hash, "step": 100}, {})
     with pytest.raises(UserError, match="older harness .checkpoint format 1"):

@@ -53,14 +53,14 @@ def test_the_scheme_is_part_of_the_configuration():
 def test_a_run_made_with_the_old_streams_is_not_mixed_with_new_ones(tmp_path):
     """A results folder from before the change: its runs' configurations lack `seeding`."""
     smoke = suite.load("smoke")
-    cfg = smoke.config("sac", "cartpole-swingup", {})
+    cfg = smoke.config("sac", "cartpole-swingup", {"precision": "fp32"})
     old = {k: v for k, v in cfg.items() if k != "seeding"}
     run = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 0)
     run.mkdir(parents=True)
     (run / "config.json").write_text(json.dumps({"config": old, "config_hash": config.config_hash(old)}))
     runstate.finish(run, cfg["steps"], None)
     with pytest.raises(UserError, match=f"seeding: None -> '{seeding.SCHEME}'"):
-        plan(smoke, [0], ["sac"], ["cartpole-swingup"], {}, tmp_path, False, False, "cpu")
+        plan(smoke, [0], ["sac"], ["cartpole-swingup"], {"precision": "fp32"}, tmp_path, False, False, "cpu")
 
 
 def test_an_env_stream_decides_the_initial_states():

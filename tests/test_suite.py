@@ -69,7 +69,7 @@ steps = 400
     (BASE + "settings = 3\n", r"\[settings\] must be a table"),
     (BASE + "[agent.sac]\ntask = 1\n", r"\[agent.sac.task\] must be a table"),
     (BASE + "[agent.sac.task]\nwalker-run = 1\n", r"\[agent.sac.task.walker-run\] must be a table"),
-    (BASE + "[settings]\nprecision = 'fp16'\n", "precision must be one of fp32, bf16"),
+    (BASE + "[settings]\nprecision = 'fp16'\n", "precision must be one of auto, fp32, bf16"),
     (BASE + "seeds = 0\n", r"seeds must be an integer in 1..1000"),
     (BASE + "seeds = 100000000\n", r"seeds must be an integer in 1..1000"),
     ('agents = ["sac"]\ntasks = ["walker-rn"]\n', "did you mean walker-run"),

@@ -103,7 +103,7 @@ def test_list_shows_each_suites_variants(monkeypatch, capsys):
 
 
 TINY = {"steps": 200, "eval_every": 100, "eval_episodes": 1, "episode_steps": 50, "init_steps": 100,
-        "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 0}
+        "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 0, "precision": "fp32"}
 
 
 @pytest.fixture(scope="module")

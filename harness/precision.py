@@ -1,0 +1,42 @@
+"""Which arithmetic a run trains in: `precision = "auto"` (the default) becomes bf16 where the
+training device has native bf16 matrix units and fp32 elsewhere, decided once, by planning,
+so that a run's stored configuration and its hash hold the concrete value."""
+
+from pathlib import Path
+
+import torch
+
+from harness.errors import UserError
+
+CPUINFO = Path("/proc/cpuinfo")
+
+
+def native_bf16(device: str, cpuinfo: Path = CPUINFO) -> bool:
+    """Whether `device` (cpu or cuda) multiplies bf16 matrices in hardware: AMX tiles on an x86
+    CPU, tensor cores on a CUDA GPU of compute capability 8.0 (Ampere) or later.
+
+    bf16 pays only there: on this project's AMX CPU a 5-seed SAC group trains about 1.5× faster
+    in bf16; without such units bf16 is emulated, slower than fp32 and with other numerics for
+    nothing. AVX-512 bf16 alone converts and dots vectors, it is no matrix unit.
+    """
+    if device == "cuda":
+        return torch.cuda.get_device_capability()[0] >= 8
+    if device != "cpu":
+        raise ValueError(f"device must be cpu or cuda, got {device!r}")
+    try:
+        text = cpuinfo.read_text()
+    except FileNotFoundError:  # not Linux: no flags to read
+        return False
+    return any(line.startswith("flags") and "amx_bf16" in line.partition(":")[2].split()
+               for line in text.splitlines())
+
+
+def concrete(cfg: dict, device: str) -> dict:
+    """`cfg` with precision `auto` replaced by what `device` runs natively; fp32 and bf16 stay."""
+    if cfg["precision"] != "auto":
+        return cfg
+    if device == "cuda" and not torch.cuda.is_available():
+        # Only under Ray can a driver without a GPU plan --device cuda groups.
+        raise UserError("precision auto with --device cuda needs a CUDA device here to tell whether it has "
+                        "bf16 tensor cores; give --set precision=bf16 or --set precision=fp32")
+    return {**cfg, "precision": "bf16" if native_bf16(device) else "fp32"}
