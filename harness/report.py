@@ -274,27 +274,29 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: 
 
 
 def pairs_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, reps: int) -> pd.DataFrame:
-    """Each pair task by task at the final evaluation: both sides' IQM with a percentile bootstrap
-    interval over seeds, the difference of means with a Welch t interval, and P(A > B) on that task."""
-    cols = ["task", "agent", "other", "step_agent", "step_other", "n_agent", "n_other", "iqm_agent", "iqm_agent_low", "iqm_agent_high",
+    """Each pair task by task at the furthest step both sides reached (a run still training is
+    compared where the other stood then, not with its end): both sides' IQM with a percentile
+    bootstrap interval over seeds, the difference of means with a Welch t interval, and P(A > B)."""
+    cols = ["task", "agent", "other", "step", "n_agent", "n_other", "iqm_agent", "iqm_agent_low", "iqm_agent_high",
             "iqm_other", "iqm_other_low", "iqm_other_high", "mean_diff", "diff_low", "diff_high", "probability",
             "p_low", "p_high"]
-    final = at_final(scores)
+    furthest = scores.groupby(CELL_KEYS)["step"].max()
     rows = []
     for agent, other in pairs:
-        mine, theirs = task_scores(final, agent), task_scores(final, other)
-        for task in sorted(set(mine) & set(theirs)):
-            a, b = mine[task] * 1000.0, theirs[task] * 1000.0
-            steps = final[final["task"] == task].groupby("agent")["step"].max()
-            row = {"task": task, "agent": agent, "other": other, "step_agent": int(steps[agent]),
-                   "step_other": int(steps[other]), "n_agent": len(a), "n_other": len(b)}
+        for task in sorted(set(scores.loc[scores["agent"] == agent, "task"])
+                           & set(scores.loc[scores["agent"] == other, "task"])):
+            step = int(min(furthest[agent, task], furthest[other, task]))
+            at = at_budget(scores[scores["task"] == task], step)
+            a, b = (at.loc[at["agent"] == name, "return"].to_numpy() for name in (agent, other))
+            row = {"task": task, "agent": agent, "other": other, "step": step, "n_agent": len(a), "n_other": len(b)}
             for side, x in (("agent", a), ("other", b)):
-                lo, hi = stats.bootstrap_ci(x, stats.iqm, rng_for(seed, f"pair-iqm/{task}/{agent}/{other}/{side}"), reps)
+                rng = rng_for(seed, f"pair-iqm/{task}/{agent}/{other}/{side}")
+                lo, hi = stats.bootstrap_ci(x, stats.iqm, rng, reps)
                 row |= {f"iqm_{side}": float(stats.iqm(x)), f"iqm_{side}_low": lo, f"iqm_{side}_high": hi}
             lo, hi = stats.welch_interval(a, b)
             row |= {"mean_diff": float(a.mean() - b.mean()), "diff_low": lo, "diff_high": hi}
-            p, lo, hi = stats.probability_of_improvement_ci([a], [b], rng_for(seed, f"pair-poi/{task}/{agent}/{other}"),
-                                                            reps)
+            rng = rng_for(seed, f"pair-poi/{task}/{agent}/{other}")
+            p, lo, hi = stats.probability_of_improvement_ci([a], [b], rng, reps)
             rows.append(row | {"probability": p, "p_low": lo, "p_high": hi})
     return pd.DataFrame(rows, columns=cols)
 
@@ -849,17 +851,16 @@ def pairs_section(pairs: pd.DataFrame) -> list[str]:
     def interval(point: float, lo: float, hi: float, digits: int = 1) -> str:
         return f"{point:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
-    rows = [[r.task, r.agent, r.other, f"{r.step_agent:,}" if r.step_agent == r.step_other
-             else f"{r.step_agent:,} / {r.step_other:,}", f"{r.n_agent} / {r.n_other}",
+    rows = [[r.task, r.agent, r.other, f"{r.step:,}", f"{r.n_agent} / {r.n_other}",
              interval(r.iqm_agent, r.iqm_agent_low, r.iqm_agent_high),
              interval(r.iqm_other, r.iqm_other_low, r.iqm_other_high),
              interval(r.mean_diff, r.diff_low, r.diff_high), interval(r.probability, r.p_low, r.p_high, 2)]
             for r in pairs.itertuples()]
     n = len(pairs)
     return ["### Each pair, task by task", "",
-            "At each side's final evaluation, in return (not / 1000). IQM with a 95% percentile bootstrap interval "
-            "over seeds: with 5 seeds it covers about 0.9 of the time, not 0.95 (`tests/test_stats.py` measures "
-            "it). A − B is the difference of mean returns with a 95% Welch t interval, which keeps its coverage "
+            "At the furthest step both sides reached, in return (not / 1000). IQM with a 95% percentile bootstrap "
+            "interval over seeds: with 5 seeds it covers about 0.9 of the time, not 0.95 (`tests/test_stats.py` "
+            "measures it). A − B is the difference of mean returns with a 95% Welch t interval, which keeps its coverage "
             "at 5 seeds a side. P(A > B) on that task alone, with a bootstrap interval. "
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were A and B alike everywhere, about "
             f"{0.05 * n:.1f} of its A − B intervals would still leave out 0 by chance alone.", "",

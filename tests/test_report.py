@@ -341,7 +341,7 @@ def test_each_pair_task_by_task(made):
     row = pairs.loc[("cartpole-swingup", "sac", "td3")]
     sac = np.array([800.5, 810.5, 820.5, 900.5])  # 300 + 500k/1000 + offset + 0.5, seeds 0-3
     td3 = np.array([600.5, 610.5, 620.5])  # 100 + 500 + offset + 0.5; seed 3 never started
-    assert (row["n_agent"], row["n_other"], row["step_agent"]) == (4, 3, 500_000)
+    assert (row["n_agent"], row["n_other"], row["step"]) == (4, 3, 500_000)
     assert row["iqm_agent"] == pytest.approx((810.5 + 820.5) / 2) and row["iqm_other"] == pytest.approx(610.5)
     assert row["mean_diff"] == pytest.approx(222.5)
     # Welch: standard error from each side's own variance, Welch-Satterthwaite degrees of freedom.
@@ -350,3 +350,10 @@ def test_each_pair_task_by_task(made):
     half = scipy.stats.t.ppf(0.975, dof) * np.sqrt(va + vb)
     assert (row["diff_low"], row["diff_high"]) == pytest.approx((222.5 - half, 222.5 + half))
     assert row["probability"] == 1.0
+
+
+def test_a_pair_is_compared_where_both_sides_stood_not_at_each_ones_end():
+    rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": step, "return": 10.0 * step + seed}
+            for agent, last in (("sac", 30), ("td3", 20)) for seed in range(3) for step in range(0, last + 1, 10)]
+    row = report.pairs_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50).iloc[0]
+    assert (row["step"], row["n_agent"], row["n_other"], row["mean_diff"]) == (20, 3, 3, 0.0)
