@@ -6,7 +6,6 @@ step counts and checkpoints only between episodes, so a resumed run takes exactl
 an uninterrupted one.
 """
 
-import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ import torch
 from agents import AgentSpec
 from agents.protocol import Agent, SoftCritic
 from harness import checkpoint, policy, registry, runstate, seeding, store
+from harness.precision import autocast
 from harness.config import config_hash
 from harness.errors import UserError
 from harness.env import Env
@@ -68,20 +68,6 @@ class Progress:
     steps_per_s: float
     last_eval: float | None = None
     event: str | None = None
-
-
-def autocast(cfg: dict, device: torch.device) -> contextlib.AbstractContextManager:
-    """bf16 autocast for one update (or one act/evaluation call); fp32 is a no-op. Planning
-    resolves `auto` (harness/precision.py), so meeting it here is a bug, not a choice to make."""
-    if cfg["precision"] == "bf16":
-        # Autocast's weight cache keeps a parameter's bf16 copy until the region ends, and an
-        # optimizer step does not invalidate it: the actor's loss would then see the critic from
-        # before its step. Without the cache each forward casts the current weights; it cost no
-        # measurable time here.
-        return torch.autocast(device.type, dtype=torch.bfloat16, cache_enabled=False)
-    if cfg["precision"] == "fp32":
-        return contextlib.nullcontext()
-    raise ValueError(f"precision {cfg['precision']!r} reached the loop; plan() resolves it to fp32 or bf16")
 
 
 def evaluate(agent: Agent, envs: list[Env], episodes: int, gamma: float, cast, captures: dict | None = None) -> np.ndarray:

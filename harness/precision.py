@@ -2,6 +2,7 @@
 training device has native bf16 matrix units and fp32 elsewhere, decided once, by planning,
 so that a run's stored configuration and its hash hold the concrete value."""
 
+import contextlib
 from pathlib import Path
 
 import torch
@@ -40,3 +41,18 @@ def concrete(cfg: dict, device: str) -> dict:
         raise UserError("precision auto with --device cuda needs a CUDA device here to tell whether it has "
                         "bf16 tensor cores; give --set precision=bf16 or --set precision=fp32")
     return {**cfg, "precision": "bf16" if native_bf16(device) else "fp32"}
+
+
+def autocast(cfg: dict, device: torch.device) -> contextlib.AbstractContextManager:
+    """bf16 autocast for one update, or one act or evaluation call (in training and in a recording
+    of a saved policy alike); fp32 is a no-op. Planning resolves `auto`, so meeting it here is a
+    bug, not a choice to make."""
+    if cfg["precision"] == "bf16":
+        # Autocast's weight cache keeps a parameter's bf16 copy until the region ends, and an
+        # optimizer step does not invalidate it: the actor's loss would then see the critic from
+        # before its step. Without the cache each forward casts the current weights; it cost no
+        # measurable time here.
+        return torch.autocast(device.type, dtype=torch.bfloat16, cache_enabled=False)
+    if cfg["precision"] == "fp32":
+        return contextlib.nullcontext()
+    raise ValueError(f"precision {cfg['precision']!r} reached autocast; planning resolves it to fp32 or bf16")

@@ -16,6 +16,7 @@ k * (episode_steps + 1), so that every state has its own step), `sim_time` is st
 control timestep. The 3D scene needs no OpenGL; camera frames are left out where rendering fails.
 """
 
+import contextlib
 import functools
 import sys
 import time
@@ -30,7 +31,7 @@ import torch
 from PIL import Image
 
 from agents.protocol import Agent
-from harness import policy, seeding, store
+from harness import policy, precision, seeding, store
 from harness.env import Env, split_task
 from harness.errors import UserError, unknown
 
@@ -369,20 +370,25 @@ def camera_available(env: Env) -> bool:
     return error is None
 
 
-def record_rollouts(players: dict[str, tuple[Agent, Env]], path: Path, application_id: str, recording_id: str,
-                    episodes: int = 1, lane: int = 0, lanes: int = 1) -> Summary:
-    """Play fresh episodes of each named (agent, env) pair and record them into one .rrd file.
+Player = tuple[Agent, Env, contextlib.AbstractContextManager]  # an agent, its env, its arithmetic
 
-    Agents hold `lanes` seeds (1: a saved policy) and lane `lane` plays. Give every env the same
-    seed to compare agents from the same initial states.
+
+def record_rollouts(players: dict[str, Player], path: Path, application_id: str, recording_id: str,
+                    episodes: int = 1, lane: int = 0, lanes: int = 1) -> Summary:
+    """Play fresh episodes of each named player and record them into one .rrd file.
+
+    Agents hold `lanes` seeds (1: a saved policy) and lane `lane` plays, under its run's precision
+    (`precision.autocast`), so that a bf16 run's policy acts as it did when it was evaluated. Give
+    every env the same seed to compare agents from the same initial states.
     """
     began = time.perf_counter()
-    envs = [env for _, env in players.values()]
+    envs = [env for _, env, _ in players.values()]
     camera = camera_available(envs[0])
     stride = max(env.episode_steps for env in envs) + 1
     rollouts = []
-    for name, (agent, env) in players.items():
-        rollout = play(agent, env, name, episodes, stride, camera, lane, lanes)
+    for name, (agent, env, cast) in players.items():
+        with cast:
+            rollout = play(agent, env, name, episodes, stride, camera, lane, lanes)
         rollout.about = (f"{episodes} fresh evaluation episode(s) of a saved policy ({recording_id}), played "
                          "for this recording: they are not episodes the run scored in evals.parquet.")
         rollouts.append((rollout, env))
@@ -394,7 +400,8 @@ def record_rollouts(players: dict[str, tuple[Agent, Env]], path: Path, applicati
 def record_rollout(agent: Agent, env: Env, path: Path, application_id: str, recording_id: str, episodes: int = 1,
                    name: str = "agent", lane: int = 0, lanes: int = 1) -> Summary:
     """Record fresh evaluation episodes of lane `lane` of an agent of `lanes` seeds in `env`, under prefix `name`."""
-    return record_rollouts({name: (agent, env)}, path, application_id, recording_id, episodes, lane, lanes)
+    return record_rollouts({name: (agent, env, contextlib.nullcontext())}, path, application_id, recording_id,
+                           episodes, lane, lanes)
 
 
 def parse_step(step: str) -> int | None:
@@ -407,8 +414,9 @@ def parse_step(step: str) -> int | None:
         raise UserError(f"--step must be 'latest' or a step number, got {step!r}") from None
 
 
-def load_player(run: Path, step: int | None) -> tuple[Agent, Env, dict, int]:
-    """A run's saved policy and an env of the seed's own recording stream, with config and step.
+def load_player(run: Path, step: int | None) -> tuple[Player, dict, int]:
+    """A run's saved policy, an env of the seed's own recording stream and the run's arithmetic,
+    with its config and step.
 
     The episodes it plays are new ones, not those the run scored (the file says so).
     """
@@ -416,15 +424,17 @@ def load_player(run: Path, step: int | None) -> tuple[Agent, Env, dict, int]:
     meta = store.read_config(run)
     cfg = meta["config"]
     env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
-    return agent, env, meta, step
+    # Runs from before precision was a key trained in fp32.
+    cast = precision.autocast({"precision": cfg.get("precision", "fp32")}, agent.device)
+    return (agent, env, cast), meta, step
 
 
 def record_run(run: Path, step: int | None = None, out: Path | None = None, episodes: int = 1) -> Summary:
     """Record a run's saved policy (default: the latest) to `out`, by default <run>/rollouts/step_<N>.rrd."""
-    agent, env, meta, step = load_player(run, step)
+    player, meta, step = load_player(run, step)
     path = out or store.rollout_path(run, step)
     recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}"
-    return record_rollouts({meta["agent"]: (agent, env)}, path, f"harness-{meta.get('suite', 'results')}",
+    return record_rollouts({meta["agent"]: player}, path, f"harness-{meta.get('suite', 'results')}",
                            recording_id, episodes)
 
 
@@ -437,8 +447,8 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
         raise UserError(f"no saved policies for task {task} seed {seed} under {directory}")
     players, steps = {}, []
     for run in runs:
-        agent, env, meta, n = load_player(run, step)
-        players[meta["agent"]] = (agent, env)
+        player, meta, n = load_player(run, step)
+        players[meta["agent"]] = player
         steps.append(f"{meta['agent']}={n}")
     path = out or store.compare_rollout_path(directory, task, seed, step)
     recording_id = f"compare/{task}/seed={seed}/{','.join(steps)}"

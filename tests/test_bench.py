@@ -18,7 +18,7 @@ from agents.sac import SAC
 from conftest import cli_main
 from harness import bench
 from harness.env import Env
-from harness.loop import autocast
+from harness.precision import autocast
 from harness.seeding import agent_streams, generators
 from harness.replay import Replay
 

@@ -9,7 +9,7 @@ import torch
 from agents import ddpg, nets, sac, td3
 from agents.lanes import lane_state
 from agents.nets import LaneLinear, LaneOutput, lane_randn, polyak
-from harness.loop import autocast
+from harness.precision import autocast
 from harness.seeding import agent_streams
 
 CPU = torch.device("cpu")

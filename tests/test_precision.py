@@ -10,7 +10,8 @@ import torch
 from conftest import cli_main
 from harness import config, precision, runstate, store, suite
 from harness.errors import UserError
-from harness.loop import GroupSpec, RunGroup, autocast
+from harness.loop import GroupSpec, RunGroup
+from harness.precision import autocast
 from harness.planning import plan
 
 FLAGS = "fpu vme de pse tsc msr avx512f avx512_bf16"
@@ -77,10 +78,10 @@ def test_a_run_stored_in_fp32_is_refused_where_auto_is_bf16_and_resumed_with_fp3
 
 
 def test_the_loop_refuses_an_unresolved_precision(tmp_path):
-    with pytest.raises(ValueError, match="precision 'auto' reached the loop"):
+    with pytest.raises(ValueError, match="precision 'auto' reached autocast"):
         autocast({"precision": "auto"}, torch.device("cpu"))
     cfg = suite.load("smoke").config("sac", "cartpole-swingup", SMALL)
-    with pytest.raises(ValueError, match="precision 'auto' reached the loop"):
+    with pytest.raises(ValueError, match="precision 'auto' reached autocast"):
         RunGroup(GroupSpec("smoke", "sac", "cartpole-swingup", [0], cfg, tmp_path), lambda p: None)
 
 

@@ -325,3 +325,25 @@ def test_a_recording_of_a_saved_policy_says_its_episodes_are_fresh(suite_dir):
     summary = record.record_run(run, out=run / "fresh.rrd")
     _, chunks, _ = read(summary.path)
     assert "not episodes the run scored" in static(chunks, "/td3/about")["TextDocument:text"][0]
+
+
+def test_a_saved_bf16_policy_plays_in_bf16_as_it_was_evaluated(tmp_path):
+    import contextlib
+
+    from harness import suite
+    from harness.loop import GroupSpec, train_group
+
+    settings = {"steps": 200, "eval_every": 200, "eval_episodes": 1, "episode_steps": 20, "init_steps": 100,
+                "batch_size": 16, "hidden": 16, "precision": "bf16", "record": False}
+    cfg = suite.load("smoke").config("sac", "cartpole-swingup", settings)
+    train_group(GroupSpec("smoke", "sac", "cartpole-swingup", [0], cfg, tmp_path), lambda p: None)
+    (agent, _, cast), _, _ = record.load_player(tmp_path / "smoke" / "runs" / "agent=sac" / "task=cartpole-swingup"
+                                                / "seed=0", None)
+
+    def actions(context) -> np.ndarray:
+        with context:
+            return np.stack(record.play(agent, Env("cartpole-swingup", 0, episode_steps=20), "sac", 1, 21, False).actions)
+
+    in_bf16 = actions(torch.autocast("cpu", dtype=torch.bfloat16, cache_enabled=False))
+    np.testing.assert_array_equal(actions(cast), in_bf16)
+    assert not np.array_equal(actions(contextlib.nullcontext()), in_bf16)  # so the arithmetic is what differs
