@@ -59,8 +59,11 @@ class SoftCritic(Agent, Protocol):
     """An agent whose critic learns a soft value: the loop measures the soft return it predicts on
     episodes of the stochastic policy."""
 
-    def sample_with_log_prob(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A policy sample per seed and its log-probability: `[S, A]` and `[S]` for `[S, obs]`."""
+    def sample_with_log_prob(self, obs: torch.Tensor, generators: list[torch.Generator]
+                             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A policy sample per seed and its log-probability: `[S, A]` and `[S]` for `[S, obs]`,
+        its noise drawn from `generators` (one per seed), never from the agent's own streams:
+        the loop measures with it, and a measurement must not change what trains."""
 
     def temperature(self) -> torch.Tensor:
         """The entropy bonus' weight alpha per seed, `[S]`."""

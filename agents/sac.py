@@ -88,9 +88,12 @@ class SAC(ActorCriticLanes):
     soft_value = True
 
     @torch.no_grad()
-    def sample_with_log_prob(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A policy sample per seed and its log-probability: `[S, A]` and `[S]` for `[S, obs]`."""
-        action, log_prob = self.actor.sample(obs.unsqueeze(1), self._noise(1))
+    def sample_with_log_prob(self, obs: torch.Tensor, generators: list[torch.Generator]
+                             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A policy sample per seed and its log-probability: `[S, A]` and `[S]` for `[S, obs]`, with
+        noise from `generators`, not the training stream."""
+        noise = lane_randn(generators, (1, self.act_dim), self.device)
+        action, log_prob = self.actor.sample(obs.unsqueeze(1), noise)
         return action.squeeze(1), log_prob.squeeze(1)
 
     def temperature(self) -> torch.Tensor:

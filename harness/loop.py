@@ -27,7 +27,8 @@ from harness.replay import Replay
 
 # 2: the replay keeps each observation once (frames); format 1 kept obs and next_obs.
 # 3: soft-value episodes (their rows and their envs' generators).
-CHECKPOINT_FORMAT = 3
+# 4: the soft-value episodes' own policy noise (value_noise).
+CHECKPOINT_FORMAT = 4
 
 
 @dataclass
@@ -135,9 +136,11 @@ def soft_return(rewards: np.ndarray, log_probs: np.ndarray, alpha: float, gamma:
     return float(discounts @ rewards - alpha * (discounts[1:] @ log_probs[1:]))
 
 
-def measure_soft_values(agent: SoftCritic, envs: list[Env], episodes: int, gamma: float, cast) -> np.ndarray:
+def measure_soft_values(agent: SoftCritic, envs: list[Env], noise: list[torch.Generator], episodes: int,
+                        gamma: float, cast) -> np.ndarray:
     """`[S, episodes, 5]` for a soft critic: Q(s0, a0) at a sampled a0, the soft return, the return,
-    the discounted return and alpha, from episodes of the stochastic policy that critic evaluates."""
+    the discounted return and alpha, from episodes of the stochastic policy that critic evaluates,
+    its noise from `noise` (the value_noise stream), so that training draws what it would without them."""
     s = len(envs)
     out = np.zeros((s, episodes, 5))
     alpha = agent.temperature().float().cpu().numpy()
@@ -149,7 +152,7 @@ def measure_soft_values(agent: SoftCritic, envs: list[Env], episodes: int, gamma
         while not done.all():
             with cast:
                 obs_t = torch.as_tensor(obs, device=agent.device)
-                action_t, log_prob_t = agent.sample_with_log_prob(obs_t)
+                action_t, log_prob_t = agent.sample_with_log_prob(obs_t, noise)
                 if first:
                     out[:, ep, 0] = agent.q_value(obs_t, action_t).float().cpu().numpy()
                     first = False
@@ -226,10 +229,12 @@ class RunGroup:
         self.eval_envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
                           for s in seeds]
         agent_cls = spec.agent_spec.cls
-        # The policy a soft critic evaluates plays on envs of its own, so the evaluation's stay as they are.
+        # The policy a soft critic evaluates plays on envs and noise of its own, so the evaluation's
+        # episodes and training's random draws stay as they are without it.
         soft = agent_cls.soft_value and cfg["value_episodes"] > 0
         self.value_envs = [Env(spec.task, seeding.env_random(s, "value_env"), cfg["episode_steps"],
                                cfg["action_repeat"]) for s in seeds] if soft else []
+        self.value_noise = seeding.generators(seeds, "value_noise", self.device) if soft else []
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
         self.agent: Agent = agent_cls(*seeding.agent_streams(seeds, self.device), self.obs_dim, self.act_dim, cfg,
                                       self.device)
@@ -266,6 +271,7 @@ class RunGroup:
             "env_rng": [env.rng_state() for env in self.envs],
             "eval_env_rng": [env.rng_state() for env in self.eval_envs],
             "value_env_rng": [env.rng_state() for env in self.value_envs],
+            "value_noise": [g.get_state() for g in self.value_noise],
             "evals": self.evals, "train": self.train, "values": self.values,
         }, self.replay.arrays())
 
@@ -288,6 +294,8 @@ class RunGroup:
             env.set_rng_state(s)
         for env, s in zip(self.value_envs, saved["value_env_rng"]):
             env.set_rng_state(s)
+        for g, s in zip(self.value_noise, saved["value_noise"]):
+            g.set_state(s)
         self.step, self.episodes, self.elapsed = saved["step"], saved["episodes"], saved["elapsed"]
         self.evals, self.train, self.failed = saved["evals"], saved["train"], saved["failed"]
         self.values = saved["values"]
@@ -329,7 +337,7 @@ class RunGroup:
         if not self.value_envs:
             return "none: the critic's value is the deterministic policy's discounted return (evals.parquet)"
         return (f"{self.cfg['value_episodes']} episodes of the stochastic policy per evaluation, on the value_env "
-                "stream: the soft critic's Q(s0, a0) against their Monte Carlo soft return (values.parquet)")
+                "and value_noise streams: the soft critic's Q(s0, a0) against their Monte Carlo soft return (values.parquet)")
 
     def persist(self, transition: Callable[[Path, int, float | None], None]) -> None:
         """Write every seed's parquet files, then its status by `transition` (runstate's `progress`,
@@ -365,7 +373,8 @@ class RunGroup:
                 })
         self.write_recordings(captures, result)
         if self.value_envs:
-            values = measure_soft_values(self.agent, self.value_envs, cfg["value_episodes"], cfg["gamma"], self.cast)
+            values = measure_soft_values(self.agent, self.value_envs, self.value_noise, cfg["value_episodes"],
+                                         cfg["gamma"], self.cast)
             for k, seed in enumerate(self.spec.seeds):
                 if k in self.failed:
                     continue

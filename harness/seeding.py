@@ -10,8 +10,10 @@ import numpy as np
 import torch
 
 # Recorded in every run's configuration: results made under another scheme are other experiments.
-SCHEME = "seedsequence-1"
-PURPOSES = ("init", "noise", "replay", "explore", "train_env", "eval_env", "record_env", "value_env")
+# seedsequence-2 added value_noise: under -1 the soft-value episodes drew their policy noise from
+# the training stream, so measuring a critic changed what trained after it.
+SCHEME = "seedsequence-2"
+PURPOSES = ("init", "noise", "replay", "explore", "train_env", "eval_env", "record_env", "value_env", "value_noise")
 MAX_SEED = 2**32 - 1
 
 

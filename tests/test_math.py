@@ -341,3 +341,26 @@ def test_a_soft_critic_is_measured_on_its_own_policy_and_a_plain_one_is_not(tmp_
     assert not values["return"].isin(evals["return"]).any()  # other episodes than the scored ones
     plain = tmp_path / "smoke" / "runs" / "agent=td3" / "task=cartpole-swingup" / "seed=0" / "values.parquet"
     assert len(pd.read_parquet(plain)) == 0
+
+
+def test_measuring_a_soft_critic_changes_nothing_that_trains(tmp_path):
+    """The value episodes draw their policy noise from a stream of their own (value_noise): with
+    them or without, training sees the same random numbers, so evals.parquet is the same bit for bit."""
+    import pandas as pd
+
+    from harness import suite
+    from harness.loop import GroupSpec, train_group
+
+    evals = {}
+    for episodes in (0, 2):
+        settings = {"steps": 400, "eval_every": 100, "eval_episodes": 1, "episode_steps": 50, "init_steps": 100,
+                    "batch_size": 16, "hidden": 16, "record": False, "value_episodes": episodes,
+                    "precision": "fp32"}
+        cfg = suite.load("smoke").config("sac", "cartpole-swingup", settings)
+        out = tmp_path / str(episodes)
+        train_group(GroupSpec("smoke", "sac", "cartpole-swingup", [0, 1], cfg, out), lambda p: None)
+        run = out / "smoke" / "runs" / "agent=sac" / "task=cartpole-swingup" / "seed=1"
+        evals[episodes] = pd.read_parquet(run / "evals.parquet").drop(columns="wall_time_s")
+        if episodes:
+            assert len(pd.read_parquet(run / "values.parquet")) == 5 * 2  # measured at 0, 100, ..., 400
+    pd.testing.assert_frame_equal(evals[0], evals[2])
