@@ -289,8 +289,9 @@ def pairs_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, r
             at = at_budget(scores[scores["task"] == task], step)
             a, b = (at.loc[at["agent"] == name, "return"].to_numpy() for name in (agent, other))
             row = {"task": task, "agent": agent, "other": other, "step": step, "n_agent": len(a), "n_other": len(b)}
-            for side, x in (("agent", a), ("other", b)):
-                rng = rng_for(seed, f"pair-iqm/{task}/{agent}/{other}/{side}")
+            for side, name, x in (("agent", agent, a), ("other", other, b)):
+                # Drawn per cell and step, not per pair: a cell shows one interval in every row.
+                rng = rng_for(seed, f"pair-iqm/{task}/{name}/{step}")
                 lo, hi = stats.bootstrap_ci(x, stats.iqm, rng, reps)
                 row |= {f"iqm_{side}": float(stats.iqm(x)), f"iqm_{side}_low": lo, f"iqm_{side}_high": hi}
             lo, hi = stats.welch_interval(a, b)

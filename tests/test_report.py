@@ -357,3 +357,10 @@ def test_a_pair_is_compared_where_both_sides_stood_not_at_each_ones_end():
             for agent, last in (("sac", 30), ("td3", 20)) for seed in range(3) for step in range(0, last + 1, 10)]
     row = report.pairs_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50).iloc[0]
     assert (row["step"], row["n_agent"], row["n_other"], row["mean_diff"]) == (20, 3, 3, 0.0)
+
+
+def test_a_cell_shows_one_iqm_interval_in_every_pair_it_is_in():
+    rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": 10, "return": float(seed * k)}
+            for k, agent in enumerate(["sac", "td3", "ddpg"], start=1) for seed in range(5)]
+    t = report.pairs_table(pd.DataFrame(rows), [("sac", "td3"), ("sac", "ddpg")], seed=0, reps=200)
+    assert t["iqm_agent_low"].nunique() == 1 and t["iqm_agent_high"].nunique() == 1
