@@ -254,40 +254,49 @@ def comparisons(agents: Iterable[str], renamed: dict[str, tuple[list[str], list[
     return pairs
 
 
+def side_by_side(scores: pd.DataFrame, agent: str, other: str) -> dict[str, tuple[int, np.ndarray, np.ndarray]]:
+    """Per task both agents have, the furthest step both reached and each one's seed returns there:
+    a cell still training is held against where the other stood then, never against its end."""
+    furthest = scores.groupby(CELL_KEYS)["step"].max()
+    out = {}
+    for task in sorted(set(scores.loc[scores["agent"] == agent, "task"])
+                       & set(scores.loc[scores["agent"] == other, "task"])):
+        step = int(min(furthest[agent, task], furthest[other, task]))
+        at = at_budget(scores[scores["task"] == task], step)
+        out[task] = (step, *(at.loc[at["agent"] == name, "return"].to_numpy() for name in (agent, other)))
+    return out
+
+
 def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, reps: int) -> pd.DataFrame:
-    """P(agent > other) for each pair over the tasks both have data on at each budget, with stratified
-    bootstrap CIs."""
+    """P(agent > other) for each pair over the tasks both have, with stratified bootstrap CIs: at
+    `final`, each task at the furthest step both sides reached; at a budget, where both reached it."""
     cols = ["budget", "agent", "other", "probability", "ci_low", "ci_high", "n_tasks"]
     rows = []
     for label, vals in snapshots(scores).items():
         for agent, other in pairs:
-            mine, theirs = task_scores(vals, agent), task_scores(vals, other)
-            tasks = sorted(set(mine) & set(theirs))
-            if not tasks:
+            if label == "final":
+                both = [(a, b) for _, a, b in side_by_side(scores, agent, other).values()]
+            else:
+                mine, theirs = task_scores(vals, agent), task_scores(vals, other)
+                both = [(mine[t], theirs[t]) for t in sorted(set(mine) & set(theirs))]
+            if not both:
                 continue
             rng = rng_for(seed, f"poi/{label}/{agent}/{other}")
-            p, lo, hi = stats.probability_of_improvement_ci([mine[t] for t in tasks], [theirs[t] for t in tasks],
-                                                            rng, reps)
+            p, lo, hi = stats.probability_of_improvement_ci([a for a, _ in both], [b for _, b in both], rng, reps)
             rows.append({"budget": label, "agent": agent, "other": other, "probability": p, "ci_low": lo,
-                         "ci_high": hi, "n_tasks": len(tasks)})
+                         "ci_high": hi, "n_tasks": len(both)})
     return pd.DataFrame(rows, columns=cols)
 
 
 def pairs_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, reps: int) -> pd.DataFrame:
-    """Each pair task by task at the furthest step both sides reached (a run still training is
-    compared where the other stood then, not with its end): both sides' IQM with a percentile
+    """Each pair task by task where both stood (`side_by_side`): both sides' IQM with a percentile
     bootstrap interval over seeds, the difference of means with a Welch t interval, and P(A > B)."""
     cols = ["task", "agent", "other", "step", "n_agent", "n_other", "iqm_agent", "iqm_agent_low", "iqm_agent_high",
             "iqm_other", "iqm_other_low", "iqm_other_high", "mean_diff", "diff_low", "diff_high", "probability",
             "p_low", "p_high"]
-    furthest = scores.groupby(CELL_KEYS)["step"].max()
     rows = []
     for agent, other in pairs:
-        for task in sorted(set(scores.loc[scores["agent"] == agent, "task"])
-                           & set(scores.loc[scores["agent"] == other, "task"])):
-            step = int(min(furthest[agent, task], furthest[other, task]))
-            at = at_budget(scores[scores["task"] == task], step)
-            a, b = (at.loc[at["agent"] == name, "return"].to_numpy() for name in (agent, other))
+        for task, (step, a, b) in side_by_side(scores, agent, other).items():
             row = {"task": task, "agent": agent, "other": other, "step": step, "n_agent": len(a), "n_other": len(b)}
             for side, name, x in (("agent", agent, a), ("other", other, b)):
                 # Drawn per cell and step, not per pair: a cell shows one interval in every row.
@@ -888,7 +897,8 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
     if len(poi):
         pairs = len(poi[["agent", "other"]].drop_duplicates())
         out += ["### Probability of improvement", "",
-                "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½); "
+                "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½; at "
+                "`final`, each task at the furthest step both reached); "
                 f"above 0.5 favours A. 95% CIs from a stratified bootstrap. The table compares {pairs} "
                 f"pair{'s' if pairs != 1 else ''} at {poi['budget'].nunique()} budget"
                 f"{'s' if poi['budget'].nunique() != 1 else ''}: an interval that leaves out 0.5 somewhere among "

@@ -364,3 +364,12 @@ def test_a_cell_shows_one_iqm_interval_in_every_pair_it_is_in():
             for k, agent in enumerate(["sac", "td3", "ddpg"], start=1) for seed in range(5)]
     t = report.pairs_table(pd.DataFrame(rows), [("sac", "td3"), ("sac", "ddpg")], seed=0, reps=200)
     assert t["iqm_agent_low"].nunique() == 1 and t["iqm_agent_high"].nunique() == 1
+
+
+def test_the_final_probability_of_improvement_holds_a_cell_still_training_where_the_other_stood():
+    # sac is ahead at every step, but its step 20 would lose to td3's step 30 were each at its end.
+    rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": step,
+             "return": float(step + (5 if agent == "sac" else 0) + seed)}
+            for agent, last in (("sac", 20), ("td3", 30)) for seed in range(3) for step in range(0, last + 1, 10)]
+    poi = report.improvement_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50)
+    assert poi.set_index("budget").at["final", "probability"] > 0.5
