@@ -9,6 +9,7 @@ runs got that far; "final" is each (agent, task)'s furthest evaluation.
 """
 
 import json
+import re
 import textwrap
 import warnings
 import zlib
@@ -21,7 +22,6 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 import pandas as pd
-import matplotlib
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
@@ -470,14 +470,23 @@ def return_axis(ax: Axes, style: Style, title: str, lo: float, hi: float) -> Non
     ax.grid(alpha=0.3)
 
 
+def stable_ids(svg: str) -> str:
+    """Matplotlib names some SVG elements by a hash that includes Python object ids (clip paths),
+    which differ from run to run: number every such id in order of appearance instead."""
+    ids = dict.fromkeys(re.findall(r'id="([a-z][0-9a-f]{10})"', svg))
+    names = {old: f"{old[0]}{i:010d}" for i, old in enumerate(ids)}
+    return re.sub(r"\b[a-z][0-9a-f]{10}\b", lambda m: names.get(m.group(0), m.group(0)), svg) if names else svg
+
+
 def save(fig: Figure, figures: Path, name: str) -> str:
     """Write name.png and name.svg; returns the PNG path relative to the report. The SVG carries no
-    date and fixed element ids, so that the same results give the same file and a diff of a
+    date and numbered element ids, so that the same results give the same file and a diff of a
     regenerated report shows only what changed."""
     figures.mkdir(parents=True, exist_ok=True)
     fig.savefig(figures / f"{name}.png", dpi=110)
-    with matplotlib.rc_context({"svg.hashsalt": name}):
-        fig.savefig(figures / f"{name}.svg", metadata={"Date": None})
+    svg = figures / f"{name}.svg"
+    fig.savefig(svg, metadata={"Date": None})
+    svg.write_text(stable_ids(svg.read_text()))
     return f"figures/{name}.png"
 
 

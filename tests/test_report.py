@@ -373,3 +373,12 @@ def test_the_final_probability_of_improvement_holds_a_cell_still_training_where_
             for agent, last in (("sac", 20), ("td3", 30)) for seed in range(3) for step in range(0, last + 1, 10)]
     poi = report.improvement_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50)
     assert poi.set_index("budget").at["final", "probability"] > 0.5
+
+
+def test_the_same_results_give_the_same_figure_files(suite, made, tmp_path):
+    """No date and no object-id hashes in the SVGs, so a regenerated report diffs clean."""
+    out, _ = made
+    again = tmp_path / "again"
+    report.write_report(suite, again, reps=200)
+    for svg in sorted((out / "figures").glob("*.svg")):
+        assert svg.read_bytes() == (again / "figures" / svg.name).read_bytes(), svg.name
