@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 import pandas as pd
+from matplotlib import colormaps
 from matplotlib.axes import Axes
+from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
@@ -34,7 +36,9 @@ from harness.errors import UserError
 BUDGETS = {"100k": 100_000, "500k": 500_000, "1M": 1_000_000}
 AGENT_ORDER = ("sac", "sac-fixed", "td3", "ddpg")
 COLORS = {"sac": "tab:blue", "sac-fixed": "tab:purple", "td3": "tab:orange", "ddpg": "tab:green"}
-EXTRA_COLORS = ("tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:gray")
+# Neighbours far apart in hue: two arms of one agent take the first two and sit side by side.
+EXTRA_COLORS = ("tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown", "tab:gray")
+SWEEP_COLORMAP, SWEEP_SPAN = "plasma", 0.85  # plasma's last sixth is too pale on white
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 RUN_KEYS = ["agent", "task", "seed"]
 CELL_KEYS = ["agent", "task"]
@@ -402,12 +406,19 @@ class Style:
         return self.colors[agent]
 
 
-def palette(agents: Iterable[str]) -> dict[str, str]:
-    """A colour per agent: ours fixed in every report, any others (variants) the spare colours in
-    order, so that no two agents of one report share a colour while there are spares left."""
-    names = ordered(agents)
+def palette(agents: Iterable[str], sweeps: dict[tuple[str, str], dict[str, float]] | None = None) -> dict[str, str]:
+    """A colour per agent: ours fixed in every report; a sweep's members (`sweeps`' values) a
+    sequential colormap in the order of their values, so that a curve's colour reads as its
+    setting; any other agents (variants, arms) the spare colours in order, so that no two agents
+    of one report share a colour while there are spares left."""
+    colors = {}
+    for members in (sweeps or {}).values():
+        by_value = sorted(members, key=members.__getitem__)
+        for k, agent in enumerate(by_value):
+            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](SWEEP_SPAN * k / (len(by_value) - 1)))
+    names = [a for a in ordered(agents) if a not in colors]
     spares = iter(EXTRA_COLORS * (1 + len(names) // len(EXTRA_COLORS)))
-    return {a: COLORS[a] if a in COLORS else next(spares) for a in names}
+    return {**{a: COLORS[a] if a in COLORS else next(spares) for a in names}, **colors}
 
 
 @dataclass
@@ -1107,7 +1118,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     tables.mkdir(parents=True, exist_ok=True)
     written = {"runs": runs}
     protocol = shared_protocol(runs)
-    style = Style(palette(runs["agent"]), band, ylim, protocol)
+    swept = sweeps(runs)
+    style = Style(palette(runs["agent"], swept), band, ylim, protocol)
     y_range = "each panel its own y range" if ylim == "task" else "every return axis 0–1000"
 
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -1156,7 +1168,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    "−dim(A) (dashed)" + ("; `sac-fixed` keeps its α fixed and is shown for contrast"
                                          if "sac-fixed" in set(train["agent"]) else "") + ".", ""]
         soft_agents = soft_critics(runs)
-        for (base, key), members in sweeps(runs).items():
+        for (base, key), members in swept.items():
             fig, table = sensitivity(scores, train, members, key, style)
             written[f"sensitivity_{key}"] = table
             values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))

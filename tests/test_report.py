@@ -333,6 +333,27 @@ def test_agents_of_one_report_never_share_a_colour():
     assert len(set(colors.values())) == len(agents) and colors["sac"] == report.COLORS["sac"]
 
 
+def test_two_arms_of_one_agent_take_far_apart_hues():
+    import colorsys
+    from matplotlib.colors import to_rgb
+
+    colors = report.palette(["sac.precision-bf16", "sac.precision-fp32"])
+    hue = [colorsys.rgb_to_hsv(*to_rgb(c))[0] for c in colors.values()]
+    assert 0.25 <= abs(hue[0] - hue[1]) <= 0.75  # at least a quarter of the hue circle apart
+
+
+def test_a_sweep_is_coloured_in_the_order_of_its_values():
+    from matplotlib.colors import to_rgb
+
+    members = {"sac-fixed.alpha-0.1": 0.1, "sac-fixed.alpha-0.001": 0.001, "sac-fixed.alpha-0.01": 0.01}
+    colors = report.palette(["sac", "td3", *members], {("sac-fixed", "alpha"): members})
+    # plasma runs dark to light: each larger value a brighter colour
+    brightness = [sum(to_rgb(colors[a])) for a in sorted(members, key=members.get)]
+    assert brightness == sorted(brightness) and len(set(brightness)) == 3
+    assert colors["sac"] == report.COLORS["sac"] and colors["td3"] == report.COLORS["td3"]
+    assert len(set(colors.values())) == 5
+
+
 def test_each_pair_task_by_task(made):
     import scipy.stats
 
