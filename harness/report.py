@@ -688,11 +688,13 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
 
 def soft_critics(runs: pd.DataFrame) -> set[str]:
     """The agents whose critic learns a soft value (SAC's, and variants of it): they are compared
-    with soft returns, never with plain ones. An agent whose code is not here is taken as plain."""
+    with soft returns, never with plain ones. An agent whose code is not here is taken as plain.
+    Runs not started yet have no config.json to name their base agent, nor a critic to compare."""
     from harness import registry
 
     soft = set()
-    for agent, base in runs[["agent", "base_agent"]].drop_duplicates().itertuples(index=False):
+    started = runs[runs["config_hash"].notna()]
+    for agent, base in started[["agent", "base_agent"]].drop_duplicates().itertuples(index=False):
         try:
             if registry.lookup(base).cls.soft_value:
                 soft.add(agent)

@@ -1,6 +1,7 @@
 """`harness report` on a small synthetic results folder whose numbers are known in advance."""
 
 import statistics
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -403,3 +404,16 @@ def test_the_same_results_give_the_same_figure_files(suite, made, tmp_path):
     report.write_report(suite, again, reps=200)
     for svg in sorted((out / "figures").glob("*.svg")):
         assert svg.read_bytes() == (again / "figures" / svg.name).read_bytes(), svg.name
+
+
+def test_a_variant_not_started_yet_is_no_unknown_agent():
+    # A queued run has no config.json, so nothing names its base agent: it must not be warned about
+    # (or judged) as an agent of unknown code, while a started one is judged by its base.
+    runs = pd.DataFrame([
+        {"agent": "sac-fixed.alpha-0.1", "base_agent": "sac-fixed", "config_hash": "abc"},
+        {"agent": "sac-fixed.alpha-0.3", "base_agent": "sac-fixed.alpha-0.3", "config_hash": None},
+        {"agent": "td3", "base_agent": "td3", "config_hash": "def"},
+    ])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert report.soft_critics(runs) == {"sac-fixed.alpha-0.1"}
