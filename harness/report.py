@@ -85,7 +85,7 @@ def read_runs(directory: Path) -> pd.DataFrame:
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
                      "device": meta.get("device", ""), "base_agent": meta.get("base_agent", agent),
-                     "config_hash": meta.get("config_hash"),
+                     "config_hash": meta.get("config_hash"), "configured": bool(meta),
                      "overrides": json.dumps(meta.get("overrides", {}), sort_keys=True),
                      # Runs written before config.json kept `group_seeds` count as one group per cell.
                      "group": ",".join(map(str, meta.get("group_seeds", []))),
@@ -112,7 +112,10 @@ def run_protocol(meta: dict) -> dict[str, str]:
 
 
 def shared_protocol(runs: pd.DataFrame) -> dict[str, str]:
-    """The protocol these runs share, field by field; a field on which they differ reads e.g. "5 or 10"."""
+    """The protocol these runs share, field by field; a field on which they differ reads e.g. "5 or 10".
+    Runs not started yet have no config.json to say theirs, and no returns it would describe."""
+    started = runs[runs["configured"]]
+    runs = started if len(started) else runs
     return {key: " or ".join(sorted(set(runs[key]))) for key in reference.PROTOCOL}
 
 
@@ -693,7 +696,7 @@ def soft_critics(runs: pd.DataFrame) -> set[str]:
     from harness import registry
 
     soft = set()
-    started = runs[runs["config_hash"].notna()]
+    started = runs[runs["configured"]]
     for agent, base in started[["agent", "base_agent"]].drop_duplicates().itertuples(index=False):
         try:
             if registry.lookup(base).cls.soft_value:

@@ -410,10 +410,18 @@ def test_a_variant_not_started_yet_is_no_unknown_agent():
     # A queued run has no config.json, so nothing names its base agent: it must not be warned about
     # (or judged) as an agent of unknown code, while a started one is judged by its base.
     runs = pd.DataFrame([
-        {"agent": "sac-fixed.alpha-0.1", "base_agent": "sac-fixed", "config_hash": "abc"},
-        {"agent": "sac-fixed.alpha-0.3", "base_agent": "sac-fixed.alpha-0.3", "config_hash": None},
-        {"agent": "td3", "base_agent": "td3", "config_hash": "def"},
+        {"agent": "sac-fixed.alpha-0.1", "base_agent": "sac-fixed", "configured": True},
+        {"agent": "sac-fixed.alpha-0.3", "base_agent": "sac-fixed.alpha-0.3", "configured": False},
+        {"agent": "td3", "base_agent": "td3", "configured": True},
     ])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert report.soft_critics(runs) == {"sac-fixed.alpha-0.1"}
+
+
+def test_runs_not_started_yet_leave_the_protocol_as_the_started_ones_say(tmp_path):
+    root = make_suite(tmp_path)
+    (store.run_dir(tmp_path, SUITE, "td3", "cartpole-swingup", 3) / "config.json").unlink()  # queued, as planning leaves it
+    runs = report.read_runs(root)
+    assert not runs["configured"].all()
+    assert report.shared_protocol(runs) == OURS
