@@ -627,7 +627,7 @@ def sample_efficiency_figure(scores: pd.DataFrame, seed: int, reps: int, style: 
         ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.2, lw=0)
     finish_axis(ax, "IQM across tasks and seeds (95% stratified bootstrap CI)", "IQM of return / 1000")
     ax.set_xlabel("environment steps")
-    fig.legend(*zip(*agent_entries(agents, style)), loc="outside lower center", ncols=len(agents), frameon=False)
+    legend(Panels(fig, np.array([[ax]]), [], None), [agent_entries(agents, style)])
     return fig
 
 
@@ -650,7 +650,7 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
     ax.set_xlim(0, 1)
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    fig.legend(*zip(*entries), loc="outside lower center", ncols=min(len(entries), 3), frameon=False)
+    legend(Panels(fig, np.array([[ax]]), [], None), [entries])
     return fig
 
 
@@ -756,49 +756,85 @@ def sweeps(runs: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
 
 
 LAST_EVALS = 3  # the sensitivity figure's second measure: the mean over each seed's last evaluations
+REFERENCE = {"alpha": "sac"}  # a swept key's learned counterpart, drawn beside the sweep
+
+
+def learned_alpha(train: pd.DataFrame, task: str, step: int) -> np.ndarray:
+    """`sac`'s α per seed on `task` at its last training episode ending at or before `step`."""
+    ends = train[(train["agent"] == "sac") & (train["task"] == task) & (train["step"] <= step)].dropna(subset=["alpha"])
+    return ends.loc[ends.groupby("seed")["step"].idxmax(), "alpha"].to_numpy(float) if len(ends) else np.array([])
 
 
 def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, float], key: str,
                 style: Style) -> tuple[Figure, pd.DataFrame]:
     """Final return (and the mean over the last LAST_EVALS evaluations) against the swept value, per
-    task; for an alpha sweep, learned-alpha `sac` as a horizontal band and its final alpha marked."""
-    d = scores[scores["agent"].isin(members)].assign(value=lambda x: x["agent"].map(members))
-    tasks = sorted(d["task"].unique())
+    task; for an alpha sweep, learned-alpha `sac` as a horizontal band and its final alpha marked.
+
+    Each task is read at the furthest step that every member and the reference reached, so a
+    member still training is never set beside finished ones, and both measures hold the same seeds.
+    """
+    reference = REFERENCE.get(key)
+    name = {"alpha": "α"}.get(key, key)
+    d = scores[scores["agent"].isin([*members, reference])]
+    tasks = sorted(d.loc[d["agent"].isin(members), "task"].unique())
+    values = sorted(set(members.values()))
+    log = values[0] > 0
     grid = panels(len(tasks))
     rows = []
     entries: dict[str, object] = {}
     for ax, task in zip(grid.axes[0], tasks):
         t = d[d["task"] == task]
-        final = at_final(t)
+        step = int(t.groupby(RUN_KEYS)["step"].max().min())
+        t = t[t["step"] <= step]
+        final = t[t["step"] == step]
         recent = t[t.groupby(RUN_KEYS)["step"].rank(ascending=False, method="first") <= LAST_EVALS]
-        recent = recent.groupby(RUN_KEYS + ["value"], as_index=False)["return"].mean()
+        recent = recent.groupby(RUN_KEYS, as_index=False)["return"].mean()
         lo, hi = np.inf, -np.inf
-        title = task
+        title = f"{task}, at {fmt_steps(step)} steps"
         for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
-            c = curve(data.rename(columns={"step": "at", "value": "step"}), "return", style.band)
-            entries[label], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
+            swept = data[data["agent"].isin(members)].assign(at=lambda x: x["agent"].map(members))
+            c = curve(swept.rename(columns={"step": "at_step", "at": "step"}), "return", style.band)
+            entries[f"fixed {name}: {label}"], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
             ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
             lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
-            rows += [{"task": task, key: r.step, "measure": label, "n_seeds": r.n, "mean": r.mean, "lo": r.lo,
-                      "hi": r.hi} for r in c.itertuples()]
-        learned = scores[(scores["agent"] == "sac") & (scores["task"] == task)] if key == "alpha" else scores[:0]
-        if len(learned):
-            c = curve(at_final(learned).assign(step=0), "return", style.band).iloc[0]
-            ax.axhspan(c["lo"], c["hi"], color=style.color("sac"), alpha=0.15, lw=0)
-            entries["learned α (sac), final"] = ax.axhline(c["mean"], color=style.color("sac"), lw=1.5)
-            lo, hi = min(lo, c["lo"]), max(hi, c["hi"])
-            ends = train[(train["agent"] == "sac") & (train["task"] == task)].dropna(subset=["alpha"])
-            if len(ends):
-                alpha = float(ends.loc[ends.groupby("seed")["step"].idxmax(), "alpha"].mean())
-                entries["where learned α ends (mean over seeds)"] = ax.axvline(alpha, color=style.color("sac"),
-                                                                               ls=":", lw=1.5)
-                title += f"\nlearned α ends at {alpha:.3g}"
-        if (d["value"] > 0).all():
+            ref = data[data["agent"] == reference]
+            ref_returns = ref["return"].to_numpy(float)
+            for r in c.itertuples():
+                own = swept.loc[swept["at"] == r.step, "return"].to_numpy(float)
+                diff_lo, diff_hi = stats.welch_interval(own, ref_returns)
+                row = {"task": task, "agent": next(a for a, v in members.items() if v == r.step), key: r.step,
+                       "measure": label, "step": step, "n_seeds": r.n, "mean": r.mean, "lo": r.lo, "hi": r.hi,
+                       "band": style.band}
+                if len(ref_returns):  # the difference from the learned counterpart, with a Welch t interval
+                    row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi}
+                rows.append(row)
+            if len(ref):
+                b = curve(ref.assign(step=0), "return", style.band).iloc[0]
+                ax.axhspan(b["lo"], b["hi"], color=style.color(reference), alpha=0.12, lw=0)
+                entries[f"learned {name} ({reference}): {label}"] = ax.axhline(b["mean"], color=style.color(reference),
+                                                                             lw=1.5, ls=ls)
+                lo, hi = min(lo, b["lo"]), max(hi, b["hi"])
+                rows.append({"task": task, "agent": reference, "measure": label, "step": step, "n_seeds": int(b["n"]),
+                             "mean": b["mean"], "lo": b["lo"], "hi": b["hi"], "band": style.band})
+        alphas = learned_alpha(train, task, step) if key == "alpha" else np.array([])
+        if len(alphas):
+            # On a log axis the geometric mean is the centre; the span shows every seed's final alpha.
+            centre = float(np.exp(np.log(alphas).mean()))
+            ax.axvspan(alphas.min(), alphas.max(), color=style.color(reference), alpha=0.15, lw=0)
+            entries["where learned α ends: geometric mean, span over seeds"] = ax.axvline(
+                centre, color=style.color(reference), ls=":", lw=1.5)
+            title += f"\nlearned α ends at {centre:.2g} ({alphas.min():.2g}–{alphas.max():.2g})"
+            rows.append({"task": task, "agent": reference, "measure": f"final {key}, geometric mean over seeds",
+                         key: centre, "step": step, "n_seeds": len(alphas), "lo": alphas.min(), "hi": alphas.max()})
+        if log:
             ax.set_xscale("log")
-        ax.set_xlabel(key)
+            ax.set_xlim(values[0] / 1.6, values[-1] * 1.6)
+        ax.set_xticks(values, [f"{v:g}" for v in values])
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_xlabel(f"fixed {name}" + (" (log scale)" if log else ""))
         return_axis(ax, style, title, lo, hi)
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
-    grid.fig.suptitle(f"Sensitivity to {key}\n(mean over seeds; band: {band_name(style.band)})")
+    grid.fig.suptitle(f"Sensitivity to {name}\n(mean over seeds; band: {band_name(style.band)})")
     return grid.fig, pd.DataFrame(rows)
 
 
@@ -879,6 +915,11 @@ def performance_section(perf: pd.DataFrame, protocol: dict[str, str]) -> list[st
     return out
 
 
+POI_CAVEAT = ("a bootstrap interval of P(A > B) undercovers where the two sides' seeds barely overlap, and is "
+              "[1, 1] (or [0, 0]) where they do not overlap at all: read that as every run of A above every run of "
+              "B, not as certainty.")
+
+
 def pairs_section(pairs: pd.DataFrame) -> list[str]:
     if pairs.empty:
         return []
@@ -896,7 +937,7 @@ def pairs_section(pairs: pd.DataFrame) -> list[str]:
             "At the furthest step both sides reached, in return (not / 1000). IQM with a 95% percentile bootstrap "
             "interval over seeds: with 5 seeds it covers about 0.9 of the time, not 0.95 (`tests/test_stats.py` "
             "measures it). A − B is the difference of mean returns with a 95% Welch t interval, which keeps its coverage "
-            "at 5 seeds a side. P(A > B) on that task alone, with a bootstrap interval. "
+            "at 5 seeds a side. P(A > B) on that task alone, with a bootstrap interval; " + POI_CAVEAT + " "
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were A and B alike everywhere, about "
             f"{0.05 * n:.1f} of its A − B intervals would still leave out 0 by chance alone.", "",
             md_table(["task", "A", "B", "step", "seeds", "IQM of A", "IQM of B", "A − B (mean)", "P(A > B)"], rows),
@@ -924,7 +965,7 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
         out += ["### Probability of improvement", "",
                 "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½; at "
                 "`final`, each task at the furthest step both reached); "
-                f"above 0.5 favours A. 95% CIs from a stratified bootstrap. The table compares {pairs} "
+                f"above 0.5 favours A. 95% CIs from a stratified bootstrap; {POI_CAVEAT} The table compares {pairs} "
                 f"pair{'s' if pairs != 1 else ''} at {poi['budget'].nunique()} budget"
                 f"{'s' if poi['budget'].nunique() != 1 else ''}: an interval that leaves out 0.5 somewhere among "
                 "them is less telling than one alone.", "",
@@ -1170,8 +1211,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
             md += ["## SAC temperature and entropy", "",
                    image(save(temperature, figures, "temperature_entropy"), "alpha and entropy"), "",
                    "From training episodes; entropy in nats. A learned α is tuned toward the target entropy "
-                   "−dim(A) (dashed)" + ("; `sac-fixed` keeps its α fixed and is shown for contrast"
-                                         if "sac-fixed" in set(train["agent"]) else "") + ".", ""]
+                   "−dim(A) (dashed)" + ("; `sac-fixed` and its variants keep α fixed and are shown for contrast"
+                                         if (runs["base_agent"] == "sac-fixed").any() else "") + ".", ""]
         soft_agents = soft_critics(runs)
         for (base, key), members in swept.items():
             fig, table = sensitivity(scores, train, members, key, style)
@@ -1179,10 +1220,15 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
             values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))
             md += [f"## Sensitivity to {key}", "", image(save(fig, figures, f"sensitivity_{key}"),
                                                          f"sensitivity to {key}"), "",
-                   f"`{base}` at {len(members)} values of {key} ({values_text}). Solid: the seeds' final evaluation; "
-                   f"dashed: each seed's mean over its last {LAST_EVALS} evaluations. Band: {band_name(band)}."
-                   + (" The horizontal band is learned-α `sac`'s final return, the dotted line the mean of its "
-                      "final α over seeds (train.parquet)." if key == "alpha" else ""), ""]
+                   f"`{base}` at {len(members)} values of {key} ({values_text}). Each task is read at the furthest "
+                   "step every member" + (f" and `{REFERENCE[key]}`" if REFERENCE.get(key) in set(scores["agent"]) else "") + " reached (in the panel's title), "
+                   f"so both measures hold the same seeds. Solid: the seeds' evaluation there; dashed: each seed's mean "
+                   f"over its last {LAST_EVALS} evaluations up to there. Band: {band_name(band)}."
+                   + (" The horizontal lines and bands are learned-α `sac` by the same two measures; the dotted line "
+                      "is the geometric mean over seeds of its α at the last training episode up to that step "
+                      "(train.parquet), the shaded span the range over seeds." if key == "alpha" else "")
+                   + f" `tables/sensitivity_{key}.csv` has every point, with each member's difference from the learned "
+                     "counterpart and a 95% Welch t interval of it.", ""]
         over = overestimation_figure(scores, values, soft_agents, style)
         if over:
             missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -132,7 +133,10 @@ def test_one_report_over_two_folders_with_a_sensitivity_figure(two_folders, tmp_
     assert "## Sensitivity to alpha" in text and "`sac-fixed` at 3 values of alpha (0.01, 0.1, 1)" in text
     assert (out / "figures" / "sensitivity_alpha.png").stat().st_size > 5_000
     table = pd.read_csv(out / "tables" / "sensitivity_alpha.csv")
-    assert sorted(table["alpha"].unique()) == [0.01, 0.1, 1.0] and set(table["n_seeds"]) == {2}
+    swept = table[table["agent"] != "sac"]
+    assert sorted(swept["alpha"].unique()) == [0.01, 0.1, 1.0] and set(swept["n_seeds"]) == {2}
+    assert set(table.loc[table["agent"] == "sac", "measure"]) == {
+        "final evaluation", "mean of last 3", "final alpha, geometric mean over seeds"}
     runs = pd.read_csv(out / "tables" / "runs.csv")
     assert sorted(runs["agent"].unique()) == ["sac", "sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-1"]
 
@@ -195,3 +199,32 @@ def test_a_run_not_started_in_one_folder_is_not_an_arm(two_folders, tmp_path):
     runstate.queue(pending)
     runs, _, _ = report.merge([two_folders / "learned" / "study", other])
     assert sorted(runs["agent"]) == ["sac.lr-0.0003", "sac.lr-0.0003", "sac.lr-0.001"]
+
+
+def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
+    """One member two evaluations behind: every point of its task, and sac's band, are read at its
+    step, from the same seeds for both measures; learned alpha is sac's alpha at that step."""
+    from harness import report
+
+    members = {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}
+    rows, train = [], []
+    for agent, last in (("sac", 50), ("sac-fixed.alpha-0.01", 50), ("sac-fixed.alpha-0.1", 30)):
+        for seed in range(3):
+            for step in range(0, last + 1, 10):
+                rows.append({"agent": agent, "task": "t", "seed": seed, "step": step, "return": step + 100 * seed})
+            if agent == "sac":
+                train += [{"agent": agent, "task": "t", "seed": seed, "step": step, "alpha": 0.01 * (seed + 1) * step}
+                          for step in (25, 35, 45)]
+    style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
+                         {"episodes": "1", "policy": "deterministic"})
+    _, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(train), members, "alpha", style)
+    assert set(table["step"]) == {30}
+    final = table[table["measure"] == "final evaluation"].set_index("agent")
+    assert final.at["sac", "mean"] == final.at["sac-fixed.alpha-0.1", "mean"] == 30 + 100  # seeds 0-2 at step 30
+    last3 = table[table["measure"] == "mean of last 3"].set_index("agent")
+    assert last3.at["sac", "mean"] == 20 + 100 and last3.at["sac", "n_seeds"] == 3  # steps 10, 20, 30
+    assert final.at["sac-fixed.alpha-0.01", "minus_sac"] == 0.0
+    alpha = table[table["measure"] == "final alpha, geometric mean over seeds"].iloc[0]
+    ends = np.array([0.25, 0.50, 0.75])  # each seed's alpha at step 25, the last at or before 30
+    assert alpha["alpha"] == pytest.approx(np.exp(np.log(ends).mean()))
+    assert (alpha["lo"], alpha["hi"]) == (0.25, 0.75)
