@@ -38,7 +38,8 @@ AGENT_ORDER = ("sac", "sac-fixed", "td3", "ddpg")
 COLORS = {"sac": "tab:blue", "sac-fixed": "tab:purple", "td3": "tab:orange", "ddpg": "tab:green"}
 # Neighbours far apart in hue: two arms of one agent take the first two and sit side by side.
 EXTRA_COLORS = ("tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown", "tab:gray")
-SWEEP_COLORMAP, SWEEP_SPAN = "plasma", 0.85  # plasma's last sixth is too pale on white
+# plasma from purple to orange: its first tenth is sac's blue nearly, its last sixth too pale on white
+SWEEP_COLORMAP, SWEEP_RANGE = "plasma", (0.12, 0.85)
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 RUN_KEYS = ["agent", "task", "seed"]
 CELL_KEYS = ["agent", "task"]
@@ -50,8 +51,16 @@ def rng_for(seed: int, purpose: str) -> np.random.Generator:
 
 
 def ordered(agents: Iterable[str]) -> list[str]:
+    """Ours first, in a fixed order; then the rest with the numbers in their names compared as
+    numbers, so a sweep's members come in the order of their values (alpha-3e-05, alpha-3, alpha-10)."""
     names = set(agents)
-    return [a for a in AGENT_ORDER if a in names] + sorted(names - set(AGENT_ORDER))
+    return [a for a in AGENT_ORDER if a in names] + sorted(names - set(AGENT_ORDER), key=natural)
+
+
+def natural(name: str) -> list:
+    """`name` split into text and numbers (text at even places, numbers at odd), for sorting."""
+    parts = re.split(r"(\d+(?:\.\d+)?(?:e[-+]?\d+)?)", name)
+    return [float(p) if i % 2 else p for i, p in enumerate(parts)]
 
 
 def fmt_steps(x: float, _pos: object = None) -> str:
@@ -418,7 +427,8 @@ def palette(agents: Iterable[str], sweeps: dict[tuple[str, str], dict[str, float
     for members in (sweeps or {}).values():
         by_value = sorted(members, key=members.__getitem__)
         for k, agent in enumerate(by_value):
-            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](SWEEP_SPAN * k / (len(by_value) - 1)))
+            low, high = SWEEP_RANGE
+            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / (len(by_value) - 1)))
     names = [a for a in ordered(agents) if a not in colors]
     spares = iter(EXTRA_COLORS * (1 + len(names) // len(EXTRA_COLORS)))
     return {**{a: COLORS[a] if a in COLORS else next(spares) for a in names}, **colors}

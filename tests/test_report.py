@@ -425,3 +425,9 @@ def test_runs_not_started_yet_leave_the_protocol_as_the_started_ones_say(tmp_pat
     runs = report.read_runs(root)
     assert not runs["configured"].all()
     assert report.shared_protocol(runs) == OURS
+
+
+def test_a_sweeps_members_are_listed_in_the_order_of_their_values():
+    names = ["sac-fixed.alpha-10", "td3", "sac-fixed.alpha-3", "sac-fixed.alpha-3e-05", "sac", "sac-fixed.alpha-0.3"]
+    assert report.ordered(names) == ["sac", "td3", "sac-fixed.alpha-3e-05", "sac-fixed.alpha-0.3",
+                                     "sac-fixed.alpha-3", "sac-fixed.alpha-10"]
