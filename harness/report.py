@@ -785,6 +785,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     """
     reference = REFERENCE.get(key)
     name = {"alpha": "α"}.get(key, key)
+    swept_name = f"fixed {name}" if reference else name  # "fixed" only beside a learned counterpart
     d = scores[scores["agent"].isin([*members, reference])]
     tasks = sorted(d.loc[d["agent"].isin(members), "task"].unique())
     values = sorted(set(members.values()))
@@ -804,7 +805,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
         for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
             swept = data[data["agent"].isin(members)].assign(at=lambda x: x["agent"].map(members))
             c = curve(swept.rename(columns={"step": "at_step", "at": "step"}), "return", style.band)
-            entries[f"fixed {name}: {label}"], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
+            entries[f"{swept_name}: {label}"], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
             ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
             lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
             ref = data[data["agent"] == reference]
@@ -841,7 +842,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
             ax.set_xlim(values[0] / 1.6, values[-1] * 1.6)
         ax.set_xticks(values, [f"{v:g}" for v in values])
         ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel(f"fixed {name}" + (" (log scale)" if log else ""))
+        ax.set_xlabel(swept_name + (" (log scale)" if log else ""))
         return_axis(ax, style, title, lo, hi)
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
     grid.fig.suptitle(f"Sensitivity to {name}\n(mean over seeds; band: {band_name(style.band)})")
