@@ -283,8 +283,8 @@ def side_by_side(scores: pd.DataFrame, agent: str, other: str) -> dict[str, tupl
     return out
 
 
-def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, reps: int) -> pd.DataFrame:
-    """P(agent > other) for each pair over the tasks both have, with stratified bootstrap CIs: at
+def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.DataFrame:
+    """P(agent > other) for each pair over the tasks both have, with score intervals: at
     `final`, each task at the furthest step both sides reached; at a budget, where both reached it."""
     cols = ["budget", "agent", "other", "probability", "ci_low", "ci_high", "n_tasks"]
     rows = []
@@ -297,8 +297,7 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: 
                 both = [(mine[t], theirs[t]) for t in sorted(set(mine) & set(theirs))]
             if not both:
                 continue
-            rng = rng_for(seed, f"poi/{label}/{agent}/{other}")
-            p, lo, hi = stats.probability_of_improvement_ci([a for a, _ in both], [b for _, b in both], rng, reps)
+            p, lo, hi = stats.probability_of_improvement_ci([a for a, _ in both], [b for _, b in both])
             rows.append({"budget": label, "agent": agent, "other": other, "probability": p, "ci_low": lo,
                          "ci_high": hi, "n_tasks": len(both)})
     return pd.DataFrame(rows, columns=cols)
@@ -321,8 +320,7 @@ def pairs_table(scores: pd.DataFrame, pairs: list[tuple[str, str]], seed: int, r
                 row |= {f"iqm_{side}": float(stats.iqm(x)), f"iqm_{side}_low": lo, f"iqm_{side}_high": hi}
             lo, hi = stats.welch_interval(a, b)
             row |= {"mean_diff": float(a.mean() - b.mean()), "diff_low": lo, "diff_high": hi}
-            rng = rng_for(seed, f"pair-poi/{task}/{agent}/{other}")
-            p, lo, hi = stats.probability_of_improvement_ci([a], [b], rng, reps)
+            p, lo, hi = stats.probability_of_improvement_ci([a], [b])
             rows.append(row | {"probability": p, "p_low": lo, "p_high": hi})
     return pd.DataFrame(rows, columns=cols)
 
@@ -926,9 +924,10 @@ def performance_section(perf: pd.DataFrame, protocol: dict[str, str]) -> list[st
     return out
 
 
-POI_CAVEAT = ("a bootstrap interval of P(A > B) undercovers where the two sides' seeds barely overlap, and is "
-              "[1, 1] (or [0, 0]) where they do not overlap at all: read that as every run of A above every run of "
-              "B, not as certainty.")
+POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootstrap: at 5 seeds a side a percentile "
+                "bootstrap collapses to [1, 1] once no runs overlap and then seldom covers, where this one stays near "
+                "95% (`tests/test_stats.py` measures both). With 5 runs a side all above the other's, it reads about "
+                "[0.64, 1] on one task.")
 
 
 def pairs_section(pairs: pd.DataFrame) -> list[str]:
@@ -948,7 +947,7 @@ def pairs_section(pairs: pd.DataFrame) -> list[str]:
             "At the furthest step both sides reached, in return (not / 1000). IQM with a 95% percentile bootstrap "
             "interval over seeds: with 5 seeds it covers about 0.9 of the time, not 0.95 (`tests/test_stats.py` "
             "measures it). A − B is the difference of mean returns with a 95% Welch t interval, which keeps its coverage "
-            "at 5 seeds a side. P(A > B) on that task alone, with a bootstrap interval; " + POI_CAVEAT + " "
+            "at 5 seeds a side. P(A > B) on that task alone, with " + POI_INTERVAL + " "
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were A and B alike everywhere, about "
             f"{0.05 * n:.1f} of its A − B intervals would still leave out 0 by chance alone.", "",
             md_table(["task", "A", "B", "step", "seeds", "IQM of A", "IQM of B", "A − B (mean)", "P(A > B)"], rows),
@@ -976,7 +975,7 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
         out += ["### Probability of improvement", "",
                 "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½; at "
                 "`final`, each task at the furthest step both reached); "
-                f"above 0.5 favours A. 95% CIs from a stratified bootstrap; {POI_CAVEAT} The table compares {pairs} "
+                f"above 0.5 favours A. 95% CIs from {POI_INTERVAL} The table compares {pairs} "
                 f"pair{'s' if pairs != 1 else ''} at {poi['budget'].nunique()} budget"
                 f"{'s' if poi['budget'].nunique() != 1 else ''}: an interval that leaves out 0.5 somewhere among "
                 "them is less telling than one alone.", "",
@@ -1197,7 +1196,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         perf = performance_table(scores, runs, refs)
         agg = aggregate_table(scores, seed, reps)
         pairs = comparisons(scores["agent"].unique(), renamed)
-        poi = improvement_table(scores, pairs, seed, reps)
+        poi = improvement_table(scores, pairs)
         by_task = pairs_table(scores, pairs, seed, reps)
         written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi, "pairs": by_task}
 

@@ -1,6 +1,7 @@
 """Aggregate statistics for few-seed RL results, after Agarwal et al. (2021), "Deep RL at the edge
 of the statistical precipice": IQM, optimality gap, probability of improvement, performance
-profiles, and percentile bootstrap intervals that resample runs *within* each task (stratified).
+profiles, and percentile bootstrap intervals that resample runs *within* each task (stratified);
+the probability of improvement takes a score interval instead, which keeps its coverage at 5 seeds.
 
 Scores come as one 1-D array of run scores per task (tasks may have different numbers of runs).
 Every random draw takes a numpy Generator, so a report made twice from the same data is identical.
@@ -9,7 +10,7 @@ Every random draw takes a numpy Generator, so a report made twice from the same 
 from collections.abc import Callable
 
 import numpy as np
-from scipy.stats import trim_mean, ttest_ind
+from scipy.stats import norm, trim_mean, ttest_ind
 
 Statistic = Callable[..., np.ndarray]
 
@@ -125,13 +126,31 @@ def probability_of_improvement(x: list[np.ndarray], y: list[np.ndarray]) -> floa
     return float(np.mean([_p_greater(np.asarray(a, float), np.asarray(b, float)) for a, b in zip(x, y, strict=True)]))
 
 
-def probability_of_improvement_ci(x: list[np.ndarray], y: list[np.ndarray], rng: np.random.Generator,
-                                  reps: int = 2000, level: float = 0.95) -> tuple[float, float, float]:
-    """Probability of improvement with a stratified bootstrap interval (X and Y resampled independently)."""
-    xs, ys = stratified_resample(x, rng, reps), stratified_resample(y, rng, reps)
-    samples = np.mean([_p_greater(a, b) for a, b in zip(xs, ys, strict=True)], axis=0)
-    lo, hi = percentile_interval(samples, level)
-    return probability_of_improvement(x, y), float(lo), float(hi)
+def _mann_whitney_variance(theta: np.ndarray, m: int, n: int) -> np.ndarray:
+    """Variance of the Mann-Whitney estimate of P(X > Y) = theta from m and n runs: Hanley and McNeil's
+    (1982) form with both sample sizes replaced by their mean, as Newcombe (2006) does, so that it is
+    the same for P(X > Y) and P(Y > X)."""
+    half = (m + n) / 2
+    return theta * (1 - theta) / (m * n) * ((2 * half - 1) - 3 * (half - 1) / ((2 - theta) * (1 + theta)))
+
+
+_THETA = np.linspace(0.0, 1.0, 100_001)
+
+
+def probability_of_improvement_ci(x: list[np.ndarray], y: list[np.ndarray],
+                                  level: float = 0.95) -> tuple[float, float, float]:
+    """Probability of improvement with a score interval: every P whose distance from the estimate is
+    within z standard errors, the standard error taken at that P (Newcombe 2006, "Confidence intervals
+    for an effect size measure based on the Mann-Whitney statistic. Part 2", method 5). Over several
+    tasks the estimate is a mean of independent per-task estimates, so its variance is the sum of
+    theirs over the number of tasks squared, each taken at the same P. A percentile bootstrap, as
+    rliable uses, collapses to [1, 1] once no runs overlap and then almost never covers the truth
+    with 5 seeds; this one keeps near its level (tests/test_stats.py measures both)."""
+    p = probability_of_improvement(x, y)
+    z = norm.ppf(0.5 + level / 2)
+    variance = sum(_mann_whitney_variance(_THETA, len(a), len(b)) for a, b in zip(x, y, strict=True)) / len(x) ** 2
+    inside = _THETA[(p - _THETA) ** 2 <= z ** 2 * variance]
+    return p, round(float(inside.min()), 5), round(float(inside.max()), 5)  # the grid's resolution
 
 
 def _profile(scores: list[np.ndarray], taus: np.ndarray) -> np.ndarray:

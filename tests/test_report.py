@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from conftest import cli_main
-from harness import report, runstate, store
+from harness import report, runstate, stats, store
 
 SUITE = "synth"
 STEPS = list(range(0, 500_001, 50_000))
@@ -135,7 +135,15 @@ def test_aggregates_match_hand_computed_values(made):
     assert set(sac["n_tasks"]) == {2} and set(sac["n_runs"]) == {8}
     poi = pd.read_csv(out / "tables" / "probability_of_improvement.csv")
     final = poi[poi["budget"] == "final"].iloc[0]
-    assert (final["other"], final["probability"], final["ci_low"], final["ci_high"]) == ("td3", 1.0, 1.0, 1.0)
+    assert (final["other"], final["probability"], final["ci_high"]) == ("td3", 1.0, 1.0)
+    # Every sac run beats every td3 run on both tasks: the interval then depends only on how many
+    # runs each side has per task (as pairs.csv counts them), and it is not the bootstrap's [1, 1].
+    pairs = pd.read_csv(out / "tables" / "pairs.csv")
+    pairs = pairs[(pairs["agent"] == "sac") & (pairs["other"] == "td3")]
+    above = [np.arange(n) + 10.0 for n in pairs["n_agent"]]
+    below = [np.arange(n, dtype=float) for n in pairs["n_other"]]
+    assert final["ci_low"] == pytest.approx(stats.probability_of_improvement_ci(above, below)[1])
+    assert 0.5 < final["ci_low"] < 0.95
 
 
 def test_aggregates_are_deterministic_under_a_seed(suite):
@@ -393,7 +401,7 @@ def test_the_final_probability_of_improvement_holds_a_cell_still_training_where_
     rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": step,
              "return": float(step + (5 if agent == "sac" else 0) + seed)}
             for agent, last in (("sac", 20), ("td3", 30)) for seed in range(3) for step in range(0, last + 1, 10)]
-    poi = report.improvement_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50)
+    poi = report.improvement_table(pd.DataFrame(rows), [("sac", "td3")])
     assert poi.set_index("budget").at["final", "probability"] > 0.5
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from harness import stats
 
@@ -47,9 +48,43 @@ def test_probability_of_improvement_ci_brackets_the_point():
     rng = np.random.default_rng(0)
     x = [rng.normal(0.6, 0.1, 5), rng.normal(0.5, 0.1, 5)]
     y = [rng.normal(0.4, 0.1, 5), rng.normal(0.5, 0.1, 5)]
-    p, lo, hi = stats.probability_of_improvement_ci(x, y, np.random.default_rng(1), reps=500)
+    p, lo, hi = stats.probability_of_improvement_ci(x, y)
     assert p == pytest.approx(stats.probability_of_improvement(x, y))
-    assert 0 <= lo <= p <= hi <= 1
+    assert 0 <= lo < p < hi <= 1
+    # P(B > A) is 1 - P(A > B), and so is its interval, mirrored.
+    q, qlo, qhi = stats.probability_of_improvement_ci(y, x)
+    assert (q, qlo, qhi) == pytest.approx((1 - p, 1 - hi, 1 - lo), abs=1e-5)
+
+
+def test_with_one_run_a_side_the_improvement_interval_is_wilsons_for_one_trial():
+    # One run against one is one Bernoulli trial, and the variance is then theta (1 - theta): the
+    # score interval for a win is Wilson's, [1 / (1 + z^2), 1].
+    p, lo, hi = stats.probability_of_improvement_ci([np.array([2.0])], [np.array([1.0])])
+    z = 1.959964
+    assert (p, lo, hi) == pytest.approx((1.0, 1 / (1 + z ** 2), 1.0), abs=1e-5)
+
+
+def test_the_improvement_interval_covers_where_the_bootstrap_collapses():
+    """5 seeds a side, normal scores d standard deviations apart, so P(X > Y) = Phi(d / sqrt 2). The
+    percentile bootstrap (rliable's) is [1, 1] whenever the runs do not overlap; the score interval
+    keeps near 95%, on one task and on three that differ."""
+    rng = np.random.default_rng(0)
+    for shifts in ([0.0], [1.0], [2.0], [3.0], [0.0, 3.0, 5.0]):
+        truth = float(np.mean(scipy.stats.norm.cdf(np.array(shifts) / np.sqrt(2))))
+        trials, covered, boot_covered = 1000, 0, 0
+        for _ in range(trials):
+            x = [rng.normal(d, 1.0, 5) for d in shifts]
+            y = [rng.normal(0.0, 1.0, 5) for _ in shifts]
+            _, lo, hi = stats.probability_of_improvement_ci(x, y)
+            covered += lo <= truth <= hi
+            if shifts == [3.0]:
+                xs, ys = stats.stratified_resample(x, rng, 500), stats.stratified_resample(y, rng, 500)
+                boot = np.mean([stats._p_greater(a, b) for a, b in zip(xs, ys)], axis=0)
+                blo, bhi = stats.percentile_interval(boot)
+                boot_covered += blo <= truth <= bhi
+        assert covered / trials >= 0.93, (shifts, covered / trials)
+        if shifts == [3.0]:
+            assert boot_covered / trials < 0.5
 
 
 def test_performance_profile_by_hand():
