@@ -503,11 +503,12 @@ def stable_ids(svg: str) -> str:
 def save(fig: Figure, figures: Path, name: str) -> str:
     """Write name.png and name.svg; returns the PNG path relative to the report. The SVG carries no
     date and numbered element ids, so that the same results give the same file and a diff of a
-    regenerated report shows only what changed."""
+    regenerated report shows only what changed. The saved area is the drawing's own extent, so a
+    title wider than a one-panel figure is not cut off at its edges."""
     figures.mkdir(parents=True, exist_ok=True)
-    fig.savefig(figures / f"{name}.png", dpi=110)
+    fig.savefig(figures / f"{name}.png", dpi=110, bbox_inches="tight")
     svg = figures / f"{name}.svg"
-    fig.savefig(svg, metadata={"Date": None})
+    fig.savefig(svg, metadata={"Date": None}, bbox_inches="tight")
     svg.write_text(stable_ids(svg.read_text()))
     return f"figures/{name}.png"
 
