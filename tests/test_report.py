@@ -439,3 +439,15 @@ def test_a_sweeps_members_are_listed_in_the_order_of_their_values():
     names = ["sac-fixed.alpha-10", "td3", "sac-fixed.alpha-3", "sac-fixed.alpha-3e-05", "sac", "sac-fixed.alpha-0.3"]
     assert report.ordered(names) == ["sac", "td3", "sac-fixed.alpha-3e-05", "sac-fixed.alpha-0.3",
                                      "sac-fixed.alpha-3", "sac-fixed.alpha-10"]
+
+
+def test_a_title_wider_than_its_figure_is_saved_whole(tmp_path):
+    from matplotlib.figure import Figure
+    from matplotlib.image import imread
+
+    fig = Figure(figsize=(3, 2), layout="constrained")
+    fig.subplots().plot([0, 1], [0, 1])
+    title = fig.suptitle("a title far wider than a single three-inch panel, as a one-task report has it")
+    report.save(fig, tmp_path, "narrow")
+    width_px = title.get_window_extent().width * 110 / fig.dpi  # the PNG is saved at 110 dpi
+    assert imread(tmp_path / "narrow.png").shape[1] >= width_px
