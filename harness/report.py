@@ -28,7 +28,7 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.legend_handler import HandlerTuple
 from matplotlib.lines import Line2D
-from matplotlib.ticker import FuncFormatter, NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from harness import reference, runstate, stats, store
 from harness.errors import UserError
@@ -684,6 +684,8 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
         positive = t["alpha"][t["alpha"] > 0]
         if len(positive) and positive.max() > 10 * positive.min():  # log scale only across a decade or more
             grid.axes[0, i].set_yscale("log")
+            if positive.max() < 100 * positive.min():  # under two decades one label per decade leaves one or two
+                grid.axes[0, i].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
             grid.axes[0, i].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             grid.axes[0, i].yaxis.set_minor_formatter(NullFormatter())
         # The target's value goes in the title, not beside its line, where it would sit on the curves.

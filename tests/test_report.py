@@ -451,3 +451,16 @@ def test_a_title_wider_than_its_figure_is_saved_whole(tmp_path):
     report.save(fig, tmp_path, "narrow")
     width_px = title.get_window_extent().width * 110 / fig.dpi  # the PNG is saved at 110 dpi
     assert imread(tmp_path / "narrow.png").shape[1] >= width_px
+
+
+def test_a_temperature_axis_under_two_decades_labels_more_than_its_decades():
+    # alpha from 0.08 down to 0.006, as learned alpha falls on cartpole-swingup: a decade, which
+    # labelled by decade alone shows a single tick (0.01).
+    steps = np.arange(1_000, 30_001, 1_000)
+    train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
+                          "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
+    fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), "none", "task", OURS))
+    ax = fig.axes[0]
+    lo, hi = ax.get_ylim()
+    shown = [t for t in ax.yaxis.get_majorticklocs() if lo <= t <= hi]
+    assert ax.get_yscale() == "log" and len(shown) >= 3, shown
