@@ -684,7 +684,8 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
         positive = t["alpha"][t["alpha"] > 0]
         if len(positive) and positive.max() > 10 * positive.min():  # log scale only across a decade or more
             grid.axes[0, i].set_yscale("log")
-            if positive.max() < 100 * positive.min():  # under two decades one label per decade leaves one or two
+            powers = np.floor(np.log10(positive.max())) - np.ceil(np.log10(positive.min())) + 1
+            if powers < 3:  # a label at each power of ten alone would leave one or two on the axis
                 grid.axes[0, i].yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
             grid.axes[0, i].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             grid.axes[0, i].yaxis.set_minor_formatter(NullFormatter())

@@ -453,7 +453,7 @@ def test_a_title_wider_than_its_figure_is_saved_whole(tmp_path):
     assert imread(tmp_path / "narrow.png").shape[1] >= width_px
 
 
-def test_a_temperature_axis_under_two_decades_labels_more_than_its_decades():
+def test_a_temperature_axis_with_few_powers_of_ten_is_labelled_between_them():
     # alpha from 0.08 down to 0.006, as learned alpha falls on cartpole-swingup: a decade, which
     # labelled by decade alone shows a single tick (0.01).
     steps = np.arange(1_000, 30_001, 1_000)
