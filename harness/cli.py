@@ -139,7 +139,7 @@ def run(
 
     table = Table(title=f"suite {s.name}: {len(p.groups)} run groups to train, {len(p.skipped)} runs skipped")
     for col in ("agent", "task", "seeds", "steps"):
-        table.add_column(col)
+        table.add_column(col, overflow="fold")  # a narrow terminal wraps a variant's long name, never cuts it
     for g in p.groups:
         table.add_row(g.agent, g.task, ",".join(map(str, g.seeds)), f"{g.config['steps']:,}")
     console.print(table)
@@ -215,7 +215,7 @@ def status(directory: Annotated[Path, typer.Argument(help="a suite's results fol
     runs = store.run_dirs(directory)
     table = Table()
     for col in ("agent", "task", "seed", "state", "step", "last eval", "note"):
-        table.add_column(col)
+        table.add_column(col, overflow="fold")  # a narrow terminal wraps a variant's long name, never cuts it
     counts: dict[str, int] = {}
     for run in runs:
         st = runstate.read(run)

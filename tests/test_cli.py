@@ -70,6 +70,21 @@ def test_status_lists_every_run(tiny_run, monkeypatch, capsys):
     assert "4 done" in capsys.readouterr().out
 
 
+def test_status_in_a_narrow_terminal_keeps_every_name_whole(tmp_path, monkeypatch, capsys):
+    # Sweep members differ only at the end of their names; cut to "sac-fixed.alpha…" they are one.
+    from harness import runstate, store
+
+    agents = ["sac-fixed.alpha-0.001.tau-0.005", "sac-fixed.alpha-0.003.tau-0.005"]
+    for agent in agents:
+        run = store.run_dir(tmp_path, "alpha", agent, "cheetah-run", 0)
+        run.mkdir(parents=True)
+        runstate.queue(run)
+    monkeypatch.setenv("COLUMNS", "60")
+    assert cli_main(monkeypatch, "status", str(tmp_path / "alpha")) == 0
+    cells = "".join(line.split("│")[1].strip() for line in capsys.readouterr().out.splitlines() if "│" in line)
+    assert all(agent in cells for agent in agents), cells
+
+
 def test_export_copies_done_runs_results_only(tiny_run, tmp_path, monkeypatch, capsys):
     out, _ = tiny_run
     suite_dir = tmp_path / "smoke"
