@@ -426,7 +426,7 @@ def palette(agents: Iterable[str], sweeps: dict[tuple[str, str], dict[str, float
         by_value = sorted(members, key=members.__getitem__)
         for k, agent in enumerate(by_value):
             low, high = SWEEP_RANGE
-            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / (len(by_value) - 1)))
+            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / max(len(by_value) - 1, 1)))
     names = [a for a in ordered(agents) if a not in colors]
     spares = iter(EXTRA_COLORS * (1 + len(names) // len(EXTRA_COLORS)))
     return {**{a: COLORS[a] if a in COLORS else next(spares) for a in names}, **colors}
@@ -813,13 +813,18 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
             ref = data[data["agent"] == reference]
             ref_returns = ref["return"].to_numpy(float)
             for r in c.itertuples():
-                own = swept.loc[swept["at"] == r.step, "return"].to_numpy(float)
-                diff_lo, diff_hi = stats.welch_interval(own, ref_returns)
+                mine = swept[swept["at"] == r.step]
+                own = mine["return"].to_numpy(float)
                 row = {"task": task, "agent": next(a for a, v in members.items() if v == r.step), key: r.step,
                        "measure": label, "step": step, "n_seeds": r.n, "mean": r.mean, "lo": r.lo, "hi": r.hi,
                        "band": style.band}
-                if len(ref_returns):  # the difference from the learned counterpart, with a Welch t interval
-                    row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi}
+                if len(ref_returns):  # the difference from the learned counterpart: Welch, and paired by seed
+                    diff_lo, diff_hi = stats.welch_interval(own, ref_returns)
+                    pairs = mine.merge(ref, on="seed", suffixes=("", "_ref"))
+                    pair_lo, pair_hi = stats.paired_interval(pairs["return"], pairs["return_ref"])
+                    row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi,
+                            "n_pairs": len(pairs), "paired_lo": pair_lo, "paired_hi": pair_hi,
+                            "pair_correlation": pairs["return"].corr(pairs["return_ref"]) if len(pairs) > 2 else np.nan}
                 rows.append(row)
             if len(ref):
                 b = curve(ref.assign(step=0), "return", style.band).iloc[0]
@@ -932,6 +937,36 @@ POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootst
                 "bootstrap collapses to [1, 1] once no runs overlap and then seldom covers, where this one stays near "
                 "95% (`tests/test_stats.py` measures both). With 5 runs a side all above the other's, it reads about "
                 "[0.64, 1] on one task.")
+
+
+def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
+    """Each member at its task's final evaluation against the learned counterpart, as a markdown table
+    with both intervals of the difference and the count of comparisons it makes."""
+    reference = REFERENCE.get(key)
+    rows = table[(table["measure"] == "final evaluation") & (table["agent"] != reference)]
+    if reference is None or f"minus_{reference}" not in rows or rows[f"minus_{reference}"].isna().all():
+        return []
+
+    def interval(lo: float, hi: float) -> str:
+        return f"[{lo:+.1f}, {hi:+.1f}]" if np.isfinite(lo) else "-"
+
+    body = [[r.task, f"{r[key]:g}", f"{int(r.step):,}", int(r.n_seeds), f"{r['mean']:.1f}",
+             f"{r[f'minus_{reference}']:+.1f}", interval(r.diff_lo, r.diff_hi),
+             f"{interval(r.paired_lo, r.paired_hi)} ({int(r.n_pairs)}"
+             + (f", r = {r.pair_correlation:.2f})" if np.isfinite(r.pair_correlation) else ")")]
+            for _, r in rows.iterrows()]
+    n = len(body)
+    name = {"alpha": "α"}.get(key, key)
+    return [f"Each fixed {name} at its task's final evaluation above, against `{reference}` there: the difference "
+            "of mean returns with two 95% t intervals. Welch's treats the two sides as independent samples. The "
+            "paired one takes the difference seed by seed: seeds are independent draws, so their pairs are too, "
+            "and where a seed's two runs share its random streams (the same seeding scheme gives them the same "
+            "initial weights, warm-up actions and environment starts) they move together, which narrows it; r is "
+            "the correlation of the pairs. "
+            f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
+            f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
+            md_table(["task", name, "step", "seeds", "mean", f"− {reference}", "Welch 95%", "paired 95% (pairs, r)"],
+                     body), ""]
 
 
 def pairs_section(pairs: pd.DataFrame) -> list[str]:
@@ -1241,8 +1276,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    + (" The horizontal lines and bands are learned-α `sac` by the same two measures; the dotted line "
                       "is the geometric mean over seeds of its α at the last training episode up to that step "
                       "(train.parquet), the shaded span the range over seeds." if key == "alpha" else "")
-                   + f" `tables/sensitivity_{key}.csv` has every point, with each member's difference from the learned "
-                     "counterpart and a 95% Welch t interval of it.", ""]
+                   + f" `tables/sensitivity_{key}.csv` has every point, by both measures.", "",
+                   *sensitivity_rows(table, key)]
         over = overestimation_figure(scores, values, soft_agents, style)
         if over:
             missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))

@@ -10,7 +10,7 @@ Every random draw takes a numpy Generator, so a report made twice from the same 
 from collections.abc import Callable
 
 import numpy as np
-from scipy.stats import norm, trim_mean, ttest_ind
+from scipy.stats import norm, trim_mean, ttest_ind, ttest_rel
 
 Statistic = Callable[..., np.ndarray]
 
@@ -78,6 +78,17 @@ def welch_interval(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[f
     if len(a) < 2 or len(b) < 2:
         return float("nan"), float("nan")
     ci = ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False).confidence_interval(level)
+    return float(ci.low), float(ci.high)
+
+
+def paired_interval(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """Student-t interval of mean(a - b) over pairs (a[i], b[i]): the runs of one seed under two
+    settings. Seeds are independent draws, so their pairs are too; where both runs of a seed share
+    its random streams (initial weights, warm-up, environment starts) and so move together, this
+    interval is narrower than Welch's. NaN with fewer than 2 pairs."""
+    if len(a) < 2:
+        return float("nan"), float("nan")
+    ci = ttest_rel(np.asarray(a, float), np.asarray(b, float)).confidence_interval(level)
     return float(ci.low), float(ci.high)
 
 

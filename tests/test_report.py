@@ -361,6 +361,9 @@ def test_a_sweep_is_coloured_in_the_order_of_its_values():
     assert brightness == sorted(brightness) and len(set(brightness)) == 3
     assert colors["sac"] == report.COLORS["sac"] and colors["td3"] == report.COLORS["td3"]
     assert len(set(colors.values())) == 5
+    # A sweep of one value (a suite may name one) takes the colormap's first colour.
+    one = report.palette(["sac", "sac-fixed.alpha-0.05"], {("sac-fixed", "alpha"): {"sac-fixed.alpha-0.05": 0.05}})
+    assert one["sac-fixed.alpha-0.05"] != one["sac"]
 
 
 def test_each_pair_task_by_task(made):

@@ -169,3 +169,25 @@ def test_the_welch_interval_keeps_its_coverage_with_5_seeds_a_side_and_unequal_s
         covered += lo <= 2.0 <= hi
     assert 0.93 <= covered / trials <= 0.97
     assert np.isnan(stats.welch_interval(np.array([1.0]), np.array([1.0, 2.0]))).all()
+
+
+def test_the_paired_interval_by_hand_and_its_coverage_where_seeds_move_together():
+    # Differences 2, 3, 4: mean 3, std 1, so 3 ± t(0.975, 2) / sqrt(3).
+    lo, hi = stats.paired_interval(np.array([3.0, 5.0, 7.0]), np.array([1.0, 2.0, 4.0 - 1.0]))
+    half = scipy.stats.t.ppf(0.975, 2) / np.sqrt(3)
+    assert (lo, hi) == pytest.approx((3 - half, 3 + half))
+    assert np.isnan(stats.paired_interval(np.array([1.0]), np.array([0.0]))).all()
+    # 5 seeds whose two runs correlate at 0.8, means 1 apart: it covers at its level, and is narrower
+    # than Welch's, which ignores the pairing.
+    rng = np.random.default_rng(0)
+    cov = [[1.0, 0.8], [0.8, 1.0]]
+    trials, covered, paired_width, welch_width = 2000, 0, 0.0, 0.0
+    for _ in range(trials):
+        a, b = rng.multivariate_normal([1.0, 0.0], cov, size=5).T
+        lo, hi = stats.paired_interval(a, b)
+        covered += lo <= 1.0 <= hi
+        paired_width += hi - lo
+        wlo, whi = stats.welch_interval(a, b)
+        welch_width += whi - wlo
+    assert 0.93 <= covered / trials <= 0.97
+    assert paired_width < 0.7 * welch_width

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+import scipy.stats
 
 from conftest import cli_main
 from harness import store, suite
@@ -228,3 +229,28 @@ def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
     ends = np.array([0.25, 0.50, 0.75])  # each seed's alpha at step 25, the last at or before 30
     assert alpha["alpha"] == pytest.approx(np.exp(np.log(ends).mean()))
     assert (alpha["lo"], alpha["hi"]) == (0.25, 0.75)
+
+
+def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
+    """Three seeds whose runs under both settings move together (a seed's shared streams): the
+    paired interval is that of the per-seed differences, narrower than Welch's, and the report
+    lists it beside Welch's with the count of comparisons."""
+    from harness import report
+
+    members = {"sac-fixed.alpha-0.01": 0.01}
+    returns = {"sac": [100.0, 300.0, 500.0], "sac-fixed.alpha-0.01": [90.0, 280.0, 470.0]}  # differences -10, -20, -30
+    rows = [{"agent": agent, "task": "t", "seed": seed, "step": 10, "return": r}
+            for agent, rs in returns.items() for seed, r in enumerate(rs)]
+    style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
+                         {"episodes": "1", "policy": "deterministic"})
+    _, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
+                                  members, "alpha", style)
+    row = table[(table["measure"] == "final evaluation") & (table["agent"] != "sac")].iloc[0]
+    half = scipy.stats.t.ppf(0.975, 2) * 10 / np.sqrt(3)  # the differences' std is 10
+    assert (row["minus_sac"], row["n_pairs"]) == (-20.0, 3)
+    assert (row["paired_lo"], row["paired_hi"]) == pytest.approx((-20 - half, -20 + half))
+    assert row["diff_hi"] - row["diff_lo"] > 10 * (row["paired_hi"] - row["paired_lo"])
+    assert row["pair_correlation"] == pytest.approx(1.0, abs=0.01)
+    text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
+    assert "The table makes 1 comparison:" in text
