@@ -535,6 +535,10 @@ def legend(grid: Panels, groups: list[list[Entry]]) -> None:
     blank = (Line2D([], [], alpha=0.0), " ")
     table = [row + [blank] * (ncols - len(row)) for row in rows]
     ordered_entries = [table[r][c] for c in range(ncols) for r in range(len(table))]  # matplotlib fills columns first
+    # The legend below takes its height from the panels': grow the figure by it, so that a narrow
+    # figure with a long legend (one task, many agents) keeps panels of the usual size.
+    lines = sum(max(len(label.splitlines()) for _, label in row) for row in rows)
+    grid.fig.set_figheight(grid.fig.get_figheight() + 0.21 * lines)
     grid.fig.legend(*zip(*ordered_entries), loc="outside lower center", ncols=ncols, frameon=False, fontsize=9,
                     handler_map=handler)
 

@@ -302,6 +302,15 @@ def test_learning_curves_fill_every_slot_with_a_panel_or_the_key():
     assert set(fig.axes) == set(drawn) | set(keys)
 
 
+def test_one_task_with_a_long_key_below_keeps_a_panel_of_the_usual_height():
+    # cheetah-run alone, with the published sources beside it: the key below it runs to ten lines.
+    curves = rising({"cheetah-run": 300.0})
+    fig = report.learning_curves_figure(curves, report.reference.load(), style(), per_seed=False)
+    fig.draw_without_rendering()
+    panel = next(ax for ax in fig.axes if ax.lines and ax.get_title() == "cheetah-run")
+    assert panel.get_position().height * fig.get_figheight() > 2.0  # inches; it was squashed to under 1
+
+
 def test_the_y_range_is_per_task_or_fixed_and_a_tiny_range_says_so():
     no_refs = report.reference.load()[:0]
     tiny = {task for task, top in FIVE.items() if top < report.TINY_SPAN}  # the others span many times more
