@@ -656,7 +656,8 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
                                                   rng_for(seed, f"profile/{agent}"), reps)
         ax.plot(taus, point, color=style.color(agent), lw=1.8)
         ax.fill_between(taus, lo, hi, color=style.color(agent), alpha=0.2, lw=0)
-        entries.append((Line2D([], [], color=style.color(agent), lw=2), f"{agent} ({len(per_task)} tasks)"))
+        count = f"{len(per_task)} task{'s' if len(per_task) != 1 else ''}"
+        entries.append((Line2D([], [], color=style.color(agent), lw=2), f"{agent} ({count})"))
     ax.set_xlabel(r"normalized score $\tau$ (return / 1000)")
     ax.set_ylabel(r"fraction of runs with score > $\tau$")
     ax.set_title("Performance profile at the final evaluation (95% CI)")
