@@ -88,6 +88,9 @@ def paired_interval(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[
     interval is narrower than Welch's. NaN with fewer than 2 pairs."""
     if len(a) < 2:
         return float("nan"), float("nan")
+    diff = np.asarray(a, float) - np.asarray(b, float)
+    if np.ptp(diff) == 0:  # identical runs (every arm before its first update): the interval is the point
+        return float(diff[0]), float(diff[0])
     ci = ttest_rel(np.asarray(a, float), np.asarray(b, float)).confidence_interval(level)
     return float(ci.low), float(ci.high)
 

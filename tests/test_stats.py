@@ -1,5 +1,7 @@
 """Aggregate statistics against values worked out by hand, and the bootstrap's behaviour."""
 
+import warnings
+
 import numpy as np
 import pytest
 import scipy.stats
@@ -177,6 +179,10 @@ def test_the_paired_interval_by_hand_and_its_coverage_where_seeds_move_together(
     half = scipy.stats.t.ppf(0.975, 2) / np.sqrt(3)
     assert (lo, hi) == pytest.approx((3 - half, 3 + half))
     assert np.isnan(stats.paired_interval(np.array([1.0]), np.array([0.0]))).all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy warns of precision loss on differences without spread
+        same = np.array([0.152, 0.152, 0.152])
+        assert stats.paired_interval(same, same.copy()) == (0.0, 0.0)
     # 5 seeds whose two runs correlate at 0.8, means 1 apart: it covers at its level, and is narrower
     # than Welch's, which ignores the pairing.
     rng = np.random.default_rng(0)
