@@ -940,8 +940,8 @@ def performance_section(perf: pd.DataFrame, protocol: dict[str, str]) -> list[st
 
 POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootstrap: at 5 seeds a side a percentile "
                 "bootstrap collapses to [1, 1] once no runs overlap and then seldom covers, where this one stays near "
-                "95% (`tests/test_stats.py` measures both). With 5 runs a side all above the other's, it reads about "
-                "[0.64, 1] on one task.")
+                "95% (`tests/test_stats.py` measures both; it fell to 0.88 where one side's spread was ten times the "
+                "other's). With 5 runs a side all above the other's, it reads about [0.64, 1] on one task.")
 
 
 def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:

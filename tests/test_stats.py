@@ -197,3 +197,14 @@ def test_the_paired_interval_by_hand_and_its_coverage_where_seeds_move_together(
         welch_width += whi - wlo
     assert 0.93 <= covered / trials <= 0.97
     assert paired_width < 0.7 * welch_width
+
+
+def test_the_improvement_interval_undercovers_somewhat_where_one_spread_is_ten_times_the_other():
+    """The report says so: N(1, 0.3) against N(0, 3), 5 runs a side, covers about 0.88."""
+    rng = np.random.default_rng(1)
+    truth = float(scipy.stats.norm.cdf(1.0 / np.hypot(0.3, 3.0)))  # X - Y ~ N(1, 0.3² + 3²)
+    trials, covered = 2000, 0
+    for _ in range(trials):
+        _, lo, hi = stats.probability_of_improvement_ci([rng.normal(1.0, 0.3, 5)], [rng.normal(0.0, 3.0, 5)])
+        covered += lo <= truth <= hi
+    assert 0.85 <= covered / trials <= 0.92
