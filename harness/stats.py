@@ -159,7 +159,8 @@ def probability_of_improvement_ci(x: list[np.ndarray], y: list[np.ndarray],
     tasks the estimate is a mean of independent per-task estimates, so its variance is the sum of
     theirs over the number of tasks squared, each taken at the same P. A percentile bootstrap, as
     rliable uses, collapses to [1, 1] once no runs overlap and then almost never covers the truth
-    with 5 seeds; this one keeps near its level (tests/test_stats.py measures both)."""
+    with 5 seeds; this one keeps near its level, and falls to about 0.88 of 0.95 only where one side's
+    spread is ten times the other's (tests/test_stats.py measures each)."""
     p = probability_of_improvement(x, y)
     z = norm.ppf(0.5 + level / 2)
     variance = sum(_mann_whitney_variance(_THETA, len(a), len(b)) for a, b in zip(x, y, strict=True)) / len(x) ** 2
