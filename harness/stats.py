@@ -144,8 +144,8 @@ def _mann_whitney_variance(theta: np.ndarray, m: int, n: int) -> np.ndarray:
     """Variance of the Mann-Whitney estimate of P(X > Y) = theta from m and n runs: Hanley and McNeil's
     (1982) form with both sample sizes replaced by their mean, as Newcombe (2006) does, so that it is
     the same for P(X > Y) and P(Y > X)."""
-    half = (m + n) / 2
-    return theta * (1 - theta) / (m * n) * ((2 * half - 1) - 3 * (half - 1) / ((2 - theta) * (1 + theta)))
+    size = (m + n) / 2
+    return theta * (1 - theta) / (m * n) * ((2 * size - 1) - 3 * (size - 1) / ((2 - theta) * (1 + theta)))
 
 
 _THETA = np.linspace(0.0, 1.0, 100_001)
