@@ -797,10 +797,12 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     tasks = sorted(d.loc[d["agent"].isin(members), "task"].unique())
     values = sorted(set(members.values()))
     log = values[0] > 0
-    grid = panels(len(tasks))
+    has_reference = reference is not None and (d["agent"] == reference).any()
+    grid = panels(len(tasks), rows=2 if has_reference else 1, height=2.6 if has_reference else 3.2)
     rows = []
     entries: dict[str, object] = {}
-    for ax, task in zip(grid.axes[0], tasks):
+    for i, task in enumerate(tasks):
+        ax = grid.axes[0, i]
         t = d[d["task"] == task]
         step = int(t.groupby(RUN_KEYS)["step"].max().min())
         t = t[t["step"] <= step]
@@ -843,19 +845,34 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
         if len(alphas):
             # On a log axis the geometric mean is the centre; the span shows every seed's final alpha.
             centre = float(np.exp(np.log(alphas).mean()))
-            ax.axvspan(alphas.min(), alphas.max(), color=style.color(reference), alpha=0.15, lw=0)
-            entries["where learned α ends: geometric mean, span over seeds"] = ax.axvline(
-                centre, color=style.color(reference), ls=":", lw=1.5)
+            for axis in grid.axes[:, i]:
+                axis.axvspan(alphas.min(), alphas.max(), color=style.color(reference), alpha=0.15, lw=0)
+                entries["where learned α ends: geometric mean, span over seeds"] = axis.axvline(
+                    centre, color=style.color(reference), ls=":", lw=1.5)
             title += f"\nlearned α ends at {centre:.2g} ({alphas.min():.2g}–{alphas.max():.2g})"
             rows.append({"task": task, "agent": reference, "measure": f"final {key}, geometric mean over seeds",
                          key: centre, "step": step, "n_seeds": len(alphas), "lo": alphas.min(), "hi": alphas.max()})
-        if log:
-            ax.set_xscale("log")
-            ax.set_xlim(values[0] / 1.6, values[-1] * 1.6)
-        ax.set_xticks(values, [f"{v:g}" for v in values])
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel(swept_name + (" (log scale)" if log else ""))
         return_axis(ax, style, title, lo, hi)
+        if has_reference:
+            # The study's question read directly: each member's difference from the reference, with
+            # the interval paired by seed (sensitivity_rows says why), against a line at 0.
+            below = grid.axes[1, i]
+            diffs = [r for r in rows if r["task"] == task and r["measure"] == "final evaluation"
+                     and r["agent"] != reference]
+            gap = np.array([r[f"minus_{reference}"] for r in diffs])
+            err = np.array([[r["paired_lo"] for r in diffs], [r["paired_hi"] for r in diffs]]) - gap
+            below.axhline(0, color=style.color(reference), lw=1.2)
+            entries[f"fixed {name} − learned, final evaluation: paired 95% t interval"] = below.errorbar(
+                [r[key] for r in diffs], gap, yerr=np.abs(err), fmt="o", color="0.2", ms=4, capsize=3, lw=1.2)
+            below.set_ylabel(f"{swept_name} − {reference} (return)")
+            below.grid(alpha=0.3)
+        for axis in grid.axes[:, i]:
+            if log:
+                axis.set_xscale("log")
+                axis.set_xlim(values[0] / 1.6, values[-1] * 1.6)
+            axis.set_xticks(values, [f"{v:g}" for v in values])
+            axis.xaxis.set_minor_formatter(NullFormatter())
+        grid.axes[-1, i].set_xlabel(swept_name + (" (log scale)" if log else ""))
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
     grid.fig.suptitle(f"Sensitivity to {name}\n(mean over seeds; band: {band_name(style.band)})")
     return grid.fig, pd.DataFrame(rows)
@@ -1280,7 +1297,9 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    f"over its last {LAST_EVALS} evaluations up to there. Band: {band_name(band)}."
                    + (" The horizontal lines and bands are learned-α `sac` by the same two measures; the dotted line "
                       "is the geometric mean over seeds of its α at the last training episode up to that step "
-                      "(train.parquet), the shaded span the range over seeds." if key == "alpha" else "")
+                      "(train.parquet), the shaded span the range over seeds. The lower row is each fixed α's "
+                      "difference from `sac` at the final evaluation, with the paired interval of the table below."
+                      if key == "alpha" else "")
                    + f" `tables/sensitivity_{key}.csv` has every point, by both measures.", "",
                    *sensitivity_rows(table, key)]
         over = overestimation_figure(scores, values, soft_agents, style)

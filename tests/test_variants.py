@@ -243,8 +243,8 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
             for agent, rs in returns.items() for seed, r in enumerate(rs)]
     style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
                          {"episodes": "1", "policy": "deterministic"})
-    _, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
-                                  members, "alpha", style)
+    fig, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
+                                    members, "alpha", style)
     row = table[(table["measure"] == "final evaluation") & (table["agent"] != "sac")].iloc[0]
     half = scipy.stats.t.ppf(0.975, 2) * 10 / np.sqrt(3)  # the differences' std is 10
     assert (row["minus_sac"], row["n_pairs"]) == (-20.0, 3)
@@ -254,3 +254,9 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     text = "\n".join(report.sensitivity_rows(table, "alpha"))
     assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
     assert "The table makes 1 comparison:" in text
+    # The figure's lower row draws that difference with the paired interval, against a line at 0.
+    below = next(ax for ax in fig.axes if ax.get_ylabel() == "fixed α − sac (return)")
+    (bar,) = below.containers
+    assert bar.lines[0].get_ydata().tolist() == [-20.0]
+    (segment,) = bar.lines[2][0].get_segments()
+    assert sorted(segment[:, 1]) == pytest.approx([-20 - half, -20 + half])
