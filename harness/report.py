@@ -767,7 +767,9 @@ def sweeps(runs: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
         settings = json.loads(overrides)
         if len(settings) == 1:
             (key, value), = settings.items()
-            if isinstance(value, (int, float)) and not isinstance(value, bool):
+            # A foreign folder's config.json may say anything, NaN and Infinity included: only a
+            # finite number can stand on the figure's axis.
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value):
                 found.setdefault((base, key), {})[agent] = float(value)
     return {k: v for k, v in found.items() if len(v) > 1}
 

@@ -260,3 +260,14 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     assert bar.lines[0].get_ydata().tolist() == [-20.0]
     (segment,) = bar.lines[2][0].get_segments()
     assert sorted(segment[:, 1]) == pytest.approx([-20 - half, -20 + half])
+
+
+def test_a_sweep_value_that_is_no_finite_number_is_no_sweep_member():
+    # A results folder from elsewhere may hold NaN or Infinity (json reads both): on the log axis
+    # they stopped the report with a traceback.
+    from harness import report
+
+    runs = pd.DataFrame({"agent": ["sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-x", "sac-fixed.alpha-y"],
+                         "base_agent": "sac-fixed",
+                         "overrides": ['{"alpha": 0.01}', '{"alpha": 0.1}', '{"alpha": Infinity}', '{"alpha": NaN}']})
+    assert report.sweeps(runs) == {("sac-fixed", "alpha"): {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}}
