@@ -12,6 +12,7 @@ os.replace, so a reader (or a crash) sees the old file or the new one, never hal
 """
 
 import json
+import math
 import os
 import platform
 import re
@@ -316,6 +317,12 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         agent, task, seed = run_id(run)
         if len(frame) and not ((frame["agent"] == agent) & (frame["task"] == task) & (frame["seed"] == seed)).all():
             warnings.warn(f"{path}: rows of another run than {agent}/{task}/seed={seed}; left out", stacklevel=2)
+            continue
+        # No run of ours writes a return that is not a finite number (a diverged run stops first); a
+        # foreign file may, and one such row would turn every mean and interval of its cell into NaN.
+        bad = int((~frame["return"].map(math.isfinite)).sum())
+        if bad:
+            warnings.warn(f"{path}: {bad} return{'s' if bad > 1 else ''} not a finite number; left out", stacklevel=2)
             continue
         frames.append(frame[schema.names])
     if not frames:

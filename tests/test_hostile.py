@@ -156,6 +156,22 @@ def test_a_truncated_parquet_is_left_out_of_the_report_with_a_warning(trained, t
     assert set(rows["seed"]) == {1}
 
 
+@pytest.mark.parametrize("bad", [float("inf"), float("nan")])
+def test_a_parquet_with_a_return_that_is_no_number_is_left_out_with_a_warning(trained, tmp_path, bad):
+    root = copy_of(trained, tmp_path)
+    second = store.run_dir(root, "smoke", "sac", TASK, 1)
+    shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
+    evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
+    store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    evals = pd.read_parquet(path)
+    evals.loc[evals.index[-1], "return"] = bad
+    store.write_rows(path, evals.to_dict("records"), store.EVAL_SCHEMA)
+    with pytest.warns(UserWarning, match="evals.parquet: 1 return not a finite number; left out"):
+        rows = store.load(root / "smoke", "evals")
+    assert set(rows["seed"]) == {1}
+
+
 @pytest.mark.parametrize("content, reason", [
     ('{"state": 3, "step": 0}', "state must be one of"),
     ('{"state": "done", "step": "many"}', "step must be a non-negative integer"),
