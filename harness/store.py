@@ -293,6 +293,26 @@ def export_done(root: Path, dest: Path, done: Callable[[Path], bool]) -> tuple[l
     return copied, left
 
 
+def impossible_values(frame: pd.DataFrame) -> str | None:
+    """What no run of ours writes, said in a few words, or None: a return that is not a finite number
+    (a diverged run stops first), an infinite value in any column, a temperature that is not
+    positive. A foreign file may hold them, and one such row turns its cell's means, intervals and
+    log axes into NaN."""
+    def count(n: int, what: str) -> str:
+        return f"{n} {what}{'s' if n > 1 else ''}"
+
+    returns = int((~frame["return"].map(math.isfinite)).sum())
+    if returns:
+        return count(returns, "return") + " not a finite number"
+    numbers = frame.select_dtypes("number")
+    infinite = [c for c in numbers if numbers[c].map(math.isinf).any()]
+    if infinite:
+        return f"infinite values in {', '.join(infinite)}"
+    if "alpha" in frame and (frame["alpha"] <= 0).any():
+        return count(int((frame["alpha"] <= 0).sum()), "temperature") + " not above 0"
+    return None
+
+
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
     """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame.
 
@@ -318,11 +338,9 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if len(frame) and not ((frame["agent"] == agent) & (frame["task"] == task) & (frame["seed"] == seed)).all():
             warnings.warn(f"{path}: rows of another run than {agent}/{task}/seed={seed}; left out", stacklevel=2)
             continue
-        # No run of ours writes a return that is not a finite number (a diverged run stops first); a
-        # foreign file may, and one such row would turn every mean and interval of its cell into NaN.
-        bad = int((~frame["return"].map(math.isfinite)).sum())
-        if bad:
-            warnings.warn(f"{path}: {bad} return{'s' if bad > 1 else ''} not a finite number; left out", stacklevel=2)
+        problem = impossible_values(frame[schema.names])
+        if problem:
+            warnings.warn(f"{path}: {problem}; left out", stacklevel=2)
             continue
         frames.append(frame[schema.names])
     if not frames:

@@ -156,20 +156,27 @@ def test_a_truncated_parquet_is_left_out_of_the_report_with_a_warning(trained, t
     assert set(rows["seed"]) == {1}
 
 
-@pytest.mark.parametrize("bad", [float("inf"), float("nan")])
-def test_a_parquet_with_a_return_that_is_no_number_is_left_out_with_a_warning(trained, tmp_path, bad):
+@pytest.mark.parametrize("kind, column, bad, said", [
+    ("evals", "return", float("inf"), "1 return not a finite number"),
+    ("evals", "return", float("nan"), "1 return not a finite number"),
+    ("evals", "q_initial", float("-inf"), "infinite values in q_initial"),
+    ("train", "alpha", 0.0, "1 temperature not above 0"),
+])
+def test_a_parquet_with_values_no_run_writes_is_left_out_with_a_warning(trained, tmp_path, kind, column, bad, said):
     root = copy_of(trained, tmp_path)
     second = store.run_dir(root, "smoke", "sac", TASK, 1)
     shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
     evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
     store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
-    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
-    evals = pd.read_parquet(path)
-    evals.loc[evals.index[-1], "return"] = bad
-    store.write_rows(path, evals.to_dict("records"), store.EVAL_SCHEMA)
-    with pytest.warns(UserWarning, match="evals.parquet: 1 return not a finite number; left out"):
-        rows = store.load(root / "smoke", "evals")
-    assert set(rows["seed"]) == {1}
+    train = pd.read_parquet(second / "train.parquet").assign(seed=1)
+    store.write_rows(second / "train.parquet", train.to_dict("records"), store.TRAIN_SCHEMA)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / f"{kind}.parquet"
+    rows = pd.read_parquet(path)
+    rows.loc[rows.index[-1], column] = bad
+    store.write_rows(path, rows.to_dict("records"), store.SCHEMAS[kind])
+    with pytest.warns(UserWarning, match=f"{kind}.parquet: {said}; left out"):
+        kept = store.load(root / "smoke", kind)
+    assert set(kept["seed"]) == {1}
 
 
 @pytest.mark.parametrize("content, reason", [
