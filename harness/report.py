@@ -984,9 +984,9 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     return [f"Each fixed {name} at its task's final evaluation above, against `{reference}` there: the difference "
             "of mean returns with two 95% t intervals. Welch's treats the two sides as independent samples. The "
             "paired one takes the difference seed by seed: seeds are independent draws, so their pairs are too, "
-            "and where a seed's two runs share its random streams (the same seeding scheme gives them the same "
-            "initial weights, warm-up actions and environment starts) they move together, which narrows it; r is "
-            "the correlation of the pairs. "
+            "and where a seed's two runs share its random streams they move together, which narrows it (under one "
+            "seeding scheme, arms that differ only in a scalar such as α draw the same initial weights, warm-up "
+            "actions and environment starts); r is the correlation of the pairs. "
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
             f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
             md_table(["task", name, "step", "seeds", "mean", f"− {reference}", "Welch 95%", "paired 95% (pairs, r)"],
