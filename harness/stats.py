@@ -85,7 +85,8 @@ def paired_interval(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple[
     """Student-t interval of mean(a - b) over pairs (a[i], b[i]): the runs of one seed under two
     settings. Seeds are independent draws, so their pairs are too; where both runs of a seed share
     its random streams (initial weights, warm-up, environment starts) and so move together, this
-    interval is narrower than Welch's. NaN with fewer than 2 pairs."""
+    interval is narrower than Welch's. Where one side's seeds fail now and then it is too narrow,
+    more so than Welch's (tests/test_stats.py). NaN with fewer than 2 pairs."""
     if len(a) < 2:
         return float("nan"), float("nan")
     diff = np.asarray(a, float) - np.asarray(b, float)

@@ -208,3 +208,21 @@ def test_the_improvement_interval_undercovers_somewhat_where_one_spread_is_ten_t
         _, lo, hi = stats.probability_of_improvement_ci([rng.normal(1.0, 0.3, 5)], [rng.normal(0.0, 3.0, 5)])
         covered += lo <= truth <= hi
     assert 0.85 <= covered / trials <= 0.92
+
+
+def test_the_paired_interval_is_too_narrow_where_one_arm_fails_now_and_then():
+    """The report says so. Seeds share a large effect (std 50); arm A is 20 higher, but one seed in
+    five fails in A alone (return about 10). Five seeds often hold no failure, and then the paired
+    interval sits tight around +20, far from the true mean difference; Welch's, wider, covers more."""
+    rng = np.random.default_rng(0)
+    truth = 0.8 * 20 + 0.2 * (10 - 300)
+    trials, paired, welch = 2000, 0, 0
+    for _ in range(trials):
+        seed_effect = rng.normal(300, 50, 5)
+        a, b = seed_effect + 20 + rng.normal(0, 20, 5), seed_effect + rng.normal(0, 20, 5)
+        a = np.where(rng.random(5) < 0.2, rng.normal(10, 5, 5), a)
+        lo, hi = stats.paired_interval(a, b)
+        paired += lo <= truth <= hi
+        lo, hi = stats.welch_interval(a, b)
+        welch += lo <= truth <= hi
+    assert 0.62 <= paired / trials <= 0.75 and 0.85 <= welch / trials <= 0.93

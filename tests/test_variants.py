@@ -251,6 +251,7 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     assert (row["paired_lo"], row["paired_hi"]) == pytest.approx((-20 - half, -20 + half))
     assert row["diff_hi"] - row["diff_lo"] > 10 * (row["paired_hi"] - row["paired_lo"])
     assert row["pair_correlation"] == pytest.approx(1.0, abs=0.01)
+    assert row["by_seed"] == "-10 -20 -30"  # seeds 0, 1, 2
     text = "\n".join(report.sensitivity_rows(table, "alpha"))
     assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
     assert "The table makes 1 comparison:" in text
