@@ -416,17 +416,23 @@ class Style:
         return self.colors[agent]
 
 
-def palette(agents: Iterable[str], sweeps: dict[tuple[str, str], dict[str, float]] | None = None) -> dict[str, str]:
-    """A colour per agent: ours fixed in every report; a sweep's members (`sweeps`' values) a
-    sequential colormap in the order of their values, so that a curve's colour reads as its
-    setting; any other agents (variants, arms) the spare colours in order, so that no two agents
-    of one report share a colour while there are spares left."""
+def palette(agents: Iterable[str], sweeps: dict[tuple[str, ...], dict[str, float]] | None = None) -> dict[str, str]:
+    """A colour per agent: ours fixed in every report; the members of a base agent's sweeps
+    (`sweeps`, keyed by base first) a sequential colormap in the order of their settings, so that a
+    curve's colour reads as its setting; any other agents (variants, arms) the spare colours in
+    order, so that no two agents of one report share a colour while there are spares left."""
     colors = {}
-    for members in (sweeps or {}).values():
-        by_value = sorted(members, key=members.__getitem__)
-        for k, agent in enumerate(by_value):
+    settings: dict[str, dict[str, set[tuple[str, float]]]] = {}  # base -> member -> its (key, value)s
+    for (base, key, *_), members in (sweeps or {}).items():
+        for agent, value in members.items():
+            settings.setdefault(base, {}).setdefault(agent, set()).add((key, value))
+    for members in settings.values():
+        # A grid member sits in one sweep per key: coloured over all of its base's members at once,
+        # in the order of their settings, no two share a colour.
+        in_order = sorted(members, key=lambda a: sorted(members[a]))
+        for k, agent in enumerate(in_order):
             low, high = SWEEP_RANGE
-            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / max(len(by_value) - 1, 1)))
+            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / max(len(in_order) - 1, 1)))
     names = [a for a in ordered(agents) if a not in colors]
     spares = iter(EXTRA_COLORS * (1 + len(names) // len(EXTRA_COLORS)))
     return {**{a: COLORS[a] if a in COLORS else next(spares) for a in names}, **colors}
@@ -759,18 +765,23 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
     return grid.fig
 
 
-def sweeps(runs: pd.DataFrame) -> dict[tuple[str, str], dict[str, float]]:
-    """The sweeps a report holds: (base agent, key) -> {agent: value} for the variants of one base
-    that each set that one numeric key, where there are at least two of them."""
-    found: dict[tuple[str, str], dict[str, float]] = {}
+Sweep = tuple[str, str, str]  # (base agent, swept key, the other keys' settings: '' for a one-key sweep)
+
+
+def sweeps(runs: pd.DataFrame) -> dict[Sweep, dict[str, float]]:
+    """The sweeps a report holds: (base agent, key, rest) -> {agent: value} for the variants of one
+    base that set that numeric key and agree on every other key they set (`rest`, e.g. "tau = 0.01"),
+    where there are at least two of them. A grid over several keys is one such slice per key and
+    setting of the others."""
+    found: dict[Sweep, dict[str, float]] = {}
     for agent, base, overrides in runs[["agent", "base_agent", "overrides"]].drop_duplicates().itertuples(index=False):
         settings = json.loads(overrides)
-        if len(settings) == 1:
-            (key, value), = settings.items()
+        for key, value in settings.items():
             # A foreign folder's config.json may say anything, NaN and Infinity included: only a
             # finite number can stand on the figure's axis.
             if isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value):
-                found.setdefault((base, key), {})[agent] = float(value)
+                rest = ", ".join(f"{k} = {json.dumps(v)}" for k, v in sorted(settings.items()) if k != key)
+                found.setdefault((base, key, rest), {})[agent] = float(value)
     return {k: v for k, v in found.items() if len(v) > 1}
 
 
@@ -785,14 +796,16 @@ def learned_alpha(train: pd.DataFrame, task: str, step: int) -> np.ndarray:
 
 
 def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, float], key: str,
-                style: Style) -> tuple[Figure, pd.DataFrame]:
+                style: Style, rest: str = "") -> tuple[Figure, pd.DataFrame]:
     """Final return (and the mean over the last LAST_EVALS evaluations) against the swept value, per
     task; for an alpha sweep, learned-alpha `sac` as a horizontal band and its final alpha marked.
+    A slice of a grid (`rest`, the other keys' settings) has no reference: `sac` runs with none of
+    them.
 
     Each task is read at the furthest step that every member and the reference reached, so a
     member still training is never set beside finished ones, and both measures hold the same seeds.
     """
-    reference = REFERENCE.get(key)
+    reference = None if rest else REFERENCE.get(key)
     name = {"alpha": "α"}.get(key, key)
     swept_name = f"fixed {name}" if reference else name  # "fixed" only beside a learned counterpart
     d = scores[scores["agent"].isin([*members, reference])]
@@ -845,7 +858,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                 lo, hi = min(lo, b["lo"]), max(hi, b["hi"])
                 rows.append({"task": task, "agent": reference, "measure": label, "step": step, "n_seeds": int(b["n"]),
                              "mean": b["mean"], "lo": b["lo"], "hi": b["hi"], "band": style.band})
-        alphas = learned_alpha(train, task, step) if key == "alpha" else np.array([])
+        alphas = learned_alpha(train, task, step) if key == "alpha" and reference else np.array([])
         if len(alphas):
             # On a log axis the geometric mean is the centre; the span shows every seed's final alpha.
             centre = float(np.exp(np.log(alphas).mean()))
@@ -878,7 +891,8 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
             axis.xaxis.set_minor_formatter(NullFormatter())
         grid.axes[-1, i].set_xlabel(swept_name + (" (log scale)" if log else ""))
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
-    grid.fig.suptitle(f"Sensitivity to {name}\n(mean over seeds; band: {band_name(style.band)})")
+    grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {rest}" if rest else "")
+                      + f"\n(mean over seeds; band: {band_name(style.band)})")
     return grid.fig, pd.DataFrame(rows)
 
 
@@ -1292,22 +1306,26 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    "−dim(A) (dashed)" + ("; `sac-fixed` and its variants keep α fixed and are shown for contrast"
                                          if (runs["base_agent"] == "sac-fixed").any() else "") + ".", ""]
         soft_agents = soft_critics(runs)
-        for (base, key), members in swept.items():
-            fig, table = sensitivity(scores, train, members, key, style)
-            written[f"sensitivity_{key}"] = table
+        for (base, key, rest), members in sorted(swept.items(), key=lambda s: (s[0][0], s[0][1], natural(s[0][2]))):
+            fig, table = sensitivity(scores, train, members, key, style, rest)
+            name = f"sensitivity_{key}" + (f"_at_{re.sub(r'[^A-Za-z0-9.+-]+', '_', rest)}" if rest else "")
+            written[name] = table
             values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))
-            md += [f"## Sensitivity to {key}", "", image(save(fig, figures, f"sensitivity_{key}"),
-                                                         f"sensitivity to {key}"), "",
-                   f"`{base}` at {len(members)} values of {key} ({values_text}). Each task is read at the furthest "
-                   "step every member" + (f" and `{REFERENCE[key]}`" if REFERENCE.get(key) in set(scores["agent"]) else "") + " reached (in the panel's title), "
+            learned = None if rest else REFERENCE.get(key)
+            md += [f"## Sensitivity to {key}" + (f" at {rest}" if rest else ""), "",
+                   image(save(fig, figures, name), f"sensitivity to {key}"), "",
+                   f"`{base}` at {len(members)} values of {key} ({values_text})"
+                   + (f", each with {rest}: one slice of a grid, with no learned counterpart run at those settings"
+                      if rest else "") + ". Each task is read at the furthest "
+                   "step every member" + (f" and `{learned}`" if learned in set(scores["agent"]) else "") + " reached (in the panel's title), "
                    f"so both measures hold the same seeds. Solid: the seeds' evaluation there; dashed: each seed's mean "
                    f"over its last {LAST_EVALS} evaluations up to there. Band: {band_name(band)}."
                    + (" The horizontal lines and bands are learned-α `sac` by the same two measures; the dotted line "
                       "is the geometric mean over seeds of its α at the last training episode up to that step "
                       "(train.parquet), the shaded span the range over seeds. The lower row is each fixed α's "
                       "difference from `sac` at the final evaluation, with the paired interval of the table below."
-                      if key == "alpha" else "")
-                   + f" `tables/sensitivity_{key}.csv` has every point, by both measures.", "",
+                      if learned == "sac" else "")
+                   + f" `tables/{name}.csv` has every point, by both measures.", "",
                    *sensitivity_rows(table, key)]
         over = overestimation_figure(scores, values, soft_agents, style)
         if over:

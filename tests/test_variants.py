@@ -271,4 +271,52 @@ def test_a_sweep_value_that_is_no_finite_number_is_no_sweep_member():
     runs = pd.DataFrame({"agent": ["sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-x", "sac-fixed.alpha-y"],
                          "base_agent": "sac-fixed",
                          "overrides": ['{"alpha": 0.01}', '{"alpha": 0.1}', '{"alpha": Infinity}', '{"alpha": NaN}']})
-    assert report.sweeps(runs) == {("sac-fixed", "alpha"): {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}}
+    assert report.sweeps(runs) == {("sac-fixed", "alpha", ""): {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}}
+
+
+GRID = {f"sac-fixed.alpha-{a:g}.tau-{t:g}": {"alpha": a, "tau": t} for a in (0.01, 0.1) for t in (0.005, 0.01)}
+
+
+def test_a_grid_is_one_sweep_per_key_and_setting_of_the_others_each_member_its_own_colour():
+    from harness import report
+
+    runs = pd.DataFrame({"agent": list(GRID), "base_agent": "sac-fixed",
+                         "overrides": [json.dumps(o, sort_keys=True) for o in GRID.values()]})
+    found = report.sweeps(runs)
+    assert found == {
+        ("sac-fixed", "alpha", "tau = 0.005"): {"sac-fixed.alpha-0.01.tau-0.005": 0.01, "sac-fixed.alpha-0.1.tau-0.005": 0.1},
+        ("sac-fixed", "alpha", "tau = 0.01"): {"sac-fixed.alpha-0.01.tau-0.01": 0.01, "sac-fixed.alpha-0.1.tau-0.01": 0.1},
+        ("sac-fixed", "tau", "alpha = 0.01"): {"sac-fixed.alpha-0.01.tau-0.005": 0.005, "sac-fixed.alpha-0.01.tau-0.01": 0.01},
+        ("sac-fixed", "tau", "alpha = 0.1"): {"sac-fixed.alpha-0.1.tau-0.005": 0.005, "sac-fixed.alpha-0.1.tau-0.01": 0.01}}
+    # Coloured per sweep, the two members at the low end of each slice would share a colour.
+    colors = report.palette(["sac", *GRID], found)
+    assert len({colors[a] for a in GRID}) == 4 and colors["sac"] not in {colors[a] for a in GRID}
+
+
+def test_a_report_over_a_grid_has_a_sensitivity_section_per_slice_without_a_learned_reference(two_folders, tmp_path):
+    import shutil
+
+    from harness import report
+
+    grid = tmp_path / "grid"
+    for agent, overrides in GRID.items():
+        source = f"sac-fixed.alpha-{overrides['alpha']:g}"
+        for seed in (0, 1):
+            src = store.run_dir(two_folders / "sweep", "study", source, "cartpole-swingup", seed)
+            dst = store.run_dir(grid, "study", agent, "cartpole-swingup", seed)
+            shutil.copytree(src, dst, ignore=shutil.ignore_patterns("policy", "rollouts", "lock.json"))
+            meta = json.loads((dst / "config.json").read_text())
+            meta |= {"agent": agent, "overrides": overrides, "config_hash": agent}
+            (dst / "config.json").write_text(json.dumps(meta))
+            for kind in store.SCHEMAS:
+                if (dst / f"{kind}.parquet").exists():
+                    rows = pd.read_parquet(dst / f"{kind}.parquet").assign(agent=agent)
+                    store.write_rows(dst / f"{kind}.parquet", rows.to_dict("records"), store.SCHEMAS[kind])
+    out = tmp_path / "report"
+    report.write_report([grid / "study", two_folders / "learned" / "study"], out, reps=20)
+    text = (out / "report.md").read_text()
+    for title in ("alpha at tau = 0.005", "alpha at tau = 0.01", "tau at alpha = 0.01", "tau at alpha = 0.1"):
+        assert f"## Sensitivity to {title}\n" in text
+    table = pd.read_csv(out / "tables" / "sensitivity_alpha_at_tau_0.005.csv")
+    assert set(table["agent"]) == {"sac-fixed.alpha-0.01.tau-0.005", "sac-fixed.alpha-0.1.tau-0.005"}
+    assert "minus_sac" not in table  # learned-alpha sac ran at the default tau, not at these settings
