@@ -301,7 +301,7 @@ def impossible_values(frame: pd.DataFrame) -> str | None:
     def count(n: int, what: str) -> str:
         return f"{n} {what}{'s' if n > 1 else ''}"
 
-    returns = int((~frame["return"].map(math.isfinite)).sum())
+    returns = int((~pd.to_numeric(frame["return"], errors="coerce").map(math.isfinite)).sum())  # text too
     if returns:
         return count(returns, "return") + " not a finite number"
     numbers = frame.select_dtypes("number")
