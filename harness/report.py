@@ -789,6 +789,12 @@ LAST_EVALS = 3  # the sensitivity figure's second measure: the mean over each se
 REFERENCE = {"alpha": "sac"}  # a swept key's learned counterpart, drawn beside the sweep
 
 
+def reference_for(key: str, rest: str) -> str | None:
+    """The learned counterpart drawn beside a sweep of `key`; none for a slice of a grid (`rest`, the
+    other keys' settings), since the counterpart ran with none of them."""
+    return None if rest else REFERENCE.get(key)
+
+
 def learned_alpha(train: pd.DataFrame, task: str, step: int) -> np.ndarray:
     """`sac`'s α per seed on `task` at its last training episode ending at or before `step`."""
     ends = train[(train["agent"] == "sac") & (train["task"] == task) & (train["step"] <= step)].dropna(subset=["alpha"])
@@ -799,13 +805,12 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                 style: Style, rest: str = "") -> tuple[Figure, pd.DataFrame]:
     """Final return (and the mean over the last LAST_EVALS evaluations) against the swept value, per
     task; for an alpha sweep, learned-alpha `sac` as a horizontal band and its final alpha marked.
-    A slice of a grid (`rest`, the other keys' settings) has no reference: `sac` runs with none of
-    them.
+    A slice of a grid (`rest`) has no reference (`reference_for`).
 
     Each task is read at the furthest step that every member and the reference reached, so a
     member still training is never set beside finished ones, and both measures hold the same seeds.
     """
-    reference = None if rest else REFERENCE.get(key)
+    reference = reference_for(key, rest)
     name = {"alpha": "α"}.get(key, key)
     swept_name = f"fixed {name}" if reference else name  # "fixed" only beside a learned counterpart
     d = scores[scores["agent"].isin([*members, reference])]
@@ -1311,7 +1316,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
             name = f"sensitivity_{key}" + (f"_at_{re.sub(r'[^A-Za-z0-9.+-]+', '_', rest)}" if rest else "")
             written[name] = table
             values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))
-            learned = None if rest else REFERENCE.get(key)
+            learned = reference_for(key, rest)
             md += [f"## Sensitivity to {key}" + (f" at {rest}" if rest else ""), "",
                    image(save(fig, figures, name), f"sensitivity to {key}"), "",
                    f"`{base}` at {len(members)} values of {key} ({values_text})"

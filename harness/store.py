@@ -308,9 +308,8 @@ def impossible_values(frame: pd.DataFrame) -> str | None:
     infinite = [c for c in numbers if numbers[c].map(math.isinf).any()]
     if infinite:
         return f"infinite values in {', '.join(infinite)}"
-    if "alpha" in frame and (frame["alpha"] <= 0).any():
-        return count(int((frame["alpha"] <= 0).sum()), "temperature") + " not above 0"
-    return None
+    cold = int((frame["alpha"] <= 0).sum()) if "alpha" in frame else 0
+    return count(cold, "temperature") + " not above 0" if cold else None
 
 
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
@@ -338,11 +337,12 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if len(frame) and not ((frame["agent"] == agent) & (frame["task"] == task) & (frame["seed"] == seed)).all():
             warnings.warn(f"{path}: rows of another run than {agent}/{task}/seed={seed}; left out", stacklevel=2)
             continue
-        problem = impossible_values(frame[schema.names])
+        frame = frame[schema.names]
+        problem = impossible_values(frame)
         if problem:
             warnings.warn(f"{path}: {problem}; left out", stacklevel=2)
             continue
-        frames.append(frame[schema.names])
+        frames.append(frame)
     if not frames:
         return pd.DataFrame(columns=schema.names)
     return pd.concat(frames, ignore_index=True)
