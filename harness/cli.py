@@ -308,7 +308,8 @@ def bench(
     task: Annotated[str, typer.Option(help="the task every side trains on")] = "cartpole-swingup",
     steps: Annotated[int, typer.Option(help="timed environment steps per measurement (whole episodes)")] = 2000,
     seeds: Annotated[str, typer.Option(help="seeds per group of ours, comma-separated: 1,2,5,10,20 shows cost growth")] = "1,5",
-    precision: Annotated[str, typer.Option(help="our precisions, comma-separated")] = "fp32,bf16",
+    precision: Annotated[str | None, typer.Option(help="our precisions, comma-separated (default: fp32, and bf16 "
+                                                       "where this CPU has AMX bf16 units)")] = None,
     rounds: Annotated[int, typer.Option(help="how many times to alternate the measurements")] = 1,
 ) -> None:
     """Environment steps/s of our SAC groups against Stable-Baselines3's and SBX's SAC, one core each."""
@@ -320,9 +321,16 @@ def bench(
         sizes = [int(x) for x in seeds.split(",")]
     except ValueError:
         raise UserError(f"--seeds must be comma-separated group sizes, e.g. 1,5, got {seeds!r}") from None
-    precisions = [p.strip() for p in precision.split(",")]
+    from harness import precision as arithmetic  # the option `precision` takes the module's name here
+
+    if precision is None:
+        precisions = ["fp32", "bf16"] if arithmetic.native_bf16("cpu") else ["fp32"]
+    else:
+        precisions = [p.strip() for p in precision.split(",")]
     if bad := [p for p in precisions if p not in ("fp32", "bf16")]:
         raise UserError(f"--precision takes fp32 and/or bf16, got {', '.join(bad)}")
+    if "bf16" in precisions:
+        arithmetic.warn_if_emulated("bf16", "cpu")
     if min(sizes) <= 0 or rounds <= 0:
         raise UserError("--seeds and --rounds must be positive")
 

@@ -38,6 +38,7 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
             # Here, where the device is known and before any hash is taken: stored configurations,
             # their hashes and the loop see fp32 or bf16, never auto.
             cfg = precision.concrete(suite.config(agent, task, overrides), device)
+            precision.warn_if_emulated(cfg["precision"], device)
             todo = []
             for seed in seeds:
                 run = store.run_dir(root, suite.name, agent, task, seed)

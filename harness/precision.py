@@ -3,6 +3,7 @@ training device has native bf16 matrix units and fp32 elsewhere, decided once, b
 so that a run's stored configuration and its hash hold the concrete value."""
 
 import contextlib
+import warnings
 from pathlib import Path
 
 import torch
@@ -41,6 +42,15 @@ def concrete(cfg: dict, device: str) -> dict:
         raise UserError("precision auto with --device cuda needs a CUDA device here to tell whether it has "
                         "bf16 tensor cores; give --set precision=bf16 or --set precision=fp32")
     return {**cfg, "precision": "bf16" if native_bf16(device) else "fp32"}
+
+
+def warn_if_emulated(precision: str, device: str) -> None:
+    """A one-line warning where bf16 is asked for on a CPU that would only emulate it: there it is
+    no speed-up but a slowdown of one to two orders of magnitude (a 256x256 matmul took 43x
+    fp32's time on an AVX2-only AMD EPYC), which a user would otherwise find hours into a run."""
+    if precision == "bf16" and device == "cpu" and not native_bf16("cpu"):
+        warnings.warn("precision bf16 on a CPU without AMX bf16 units: torch emulates it, many times slower than "
+                      "fp32 (precision auto picks fp32 here)", stacklevel=2)
 
 
 def autocast(cfg: dict, device: torch.device) -> contextlib.AbstractContextManager:

@@ -70,7 +70,7 @@ def test_bench_measures_our_loop(tmp_path, monkeypatch):
     monkeypatch.setattr(SAC, "update", lambda self, batch: calls.append(1) or update(self, batch))
     seeds, steps = 2, 1000
     began = time.perf_counter()
-    row = bench.ours("cartpole-swingup", seeds, steps, "bf16", tmp_path)
+    row = bench.ours("cartpole-swingup", seeds, steps, "fp32", tmp_path)  # bf16 takes ~40x longer without AMX
     elapsed = time.perf_counter() - began
     assert len(calls) == steps  # one update per timed step, none in the random-action episode before
     assert 0.0 < row["overhead"] < 1.0

@@ -77,6 +77,30 @@ def test_a_run_stored_in_fp32_is_refused_where_auto_is_bf16_and_resumed_with_fp3
     assert store.read_config(group.run_dir(0))["config"]["precision"] == "fp32"
 
 
+@pytest.mark.parametrize("asked, native, warned", [("bf16", False, True), ("bf16", True, False),
+                                                    ("fp32", False, False), ("auto", False, False)])
+def test_bf16_on_a_cpu_that_would_emulate_it_gets_a_one_line_warning(tmp_path, monkeypatch, capsys, asked, native,
+                                                                     warned):
+    monkeypatch.setattr(precision, "native_bf16", lambda device: native)
+    assert cli_main(monkeypatch, *RUN, "--set", f"precision={asked}", "--out", str(tmp_path)) == 0
+    err = capsys.readouterr().err
+    assert ("many times slower than fp32" in err) is warned, err
+    if warned:
+        assert err.startswith("harness: warning: precision bf16 on a CPU without AMX") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("native, expected", [(True, ["fp32", "bf16"]), (False, ["fp32"])])
+def test_bench_measures_bf16_by_default_only_where_the_cpu_has_it(monkeypatch, native, expected):
+    from harness import bench
+
+    asked = []
+    monkeypatch.setattr(precision, "native_bf16", lambda device: native)
+    monkeypatch.setattr(bench, "run", lambda task, steps, sizes, precisions, rounds, show: asked.append(precisions)
+                        or [])
+    assert cli_main(monkeypatch, "bench") == 0
+    assert asked == [expected]
+
+
 def test_the_loop_refuses_an_unresolved_precision(tmp_path):
     with pytest.raises(ValueError, match="precision 'auto' reached autocast"):
         autocast({"precision": "auto"}, torch.device("cpu"))
