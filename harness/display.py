@@ -10,6 +10,11 @@ from harness import lock
 from harness.loop import GroupSpec
 from harness.loop import Progress as LoopProgress
 
+# Where no live bar can be drawn (output sent to a file, as under nohup), a progress line per
+# running group this often: otherwise such a log shows only the evaluations, which on a slow
+# machine come a quarter of an hour apart.
+PLAIN_EVERY_S = 300.0
+
 
 class Display:
     """The live display of both executors: a bar per group, event lines, lock heartbeats.
@@ -27,6 +32,9 @@ class Display:
         self.rows = {g.name: self.bar.add_task(f"{g.name} seeds {','.join(map(str, g.seeds))}",
                                                total=g.config["steps"], sps=0.0, last_eval="-") for g in groups}
         self.done_steps = {g.name: 0 for g in groups}
+        self.totals = {g.name: g.config["steps"] for g in groups}
+        self.mark: dict[str, tuple[float, int]] = {}  # group -> (time, step) at its last progress line, or first news
+        self.last_plain = time.time()
         self.locked = locked
         self.errors: list[str] = []
         self.last_beat = 0.0
@@ -46,6 +54,7 @@ class Display:
         if p.last_eval is not None:
             self.bar.update(self.rows[p.group], last_eval=f"{p.last_eval:.1f}")
         self.done_steps[p.group] = p.step
+        self.mark.setdefault(p.group, (time.time(), p.step))
         if p.event:
             self.log(f"{p.group}: {p.event}")
 
@@ -53,9 +62,30 @@ class Display:
         self.errors.append(error)
         self.log(f"[red]failed[/red] {error}")
 
+    def plain_progress(self, now: float) -> list[str]:
+        """A line per group under way: its step, its rate since its last such line (evaluations
+        included, so that the time left holds them too; not since its start, whose random-action
+        steps run many times faster than training) and the time left at that rate."""
+        lines = []
+        for name, step in self.done_steps.items():
+            since, before = self.mark.get(name, (now, step))
+            total = self.totals[name]
+            if not before < step < total or now <= since:
+                continue
+            rate = (step - before) / (now - since)
+            self.mark[name] = (now, step)
+            lines.append(f"{name}: step {step:,} of {total:,}, {rate:.1f} steps/s, "
+                         f"about {(total - step) / rate / 60:.0f} min left")
+        return lines
+
     def tick(self) -> None:
         """Refresh the total and, every 10 s, the heartbeat of every lock this process holds."""
         self.bar.update(self.overall, completed=sum(self.done_steps.values()))
+        now = time.time()
+        if not self.bar.console.is_terminal and now - self.last_plain > PLAIN_EVERY_S:
+            self.last_plain = now
+            for line in self.plain_progress(now):
+                self.log(line)
         if time.time() - self.last_beat > 10:
             for run in self.locked:
                 lock.heartbeat(run)

@@ -153,3 +153,32 @@ def test_force_replaces_runs_with_the_new_configuration(tiny_run, tmp_path, monk
         assert not (run / "lock.json").exists()
     untouched = store.run_dir(out, "smoke", "td3", "cartpole-swingup", 0)  # not named, so not replaced
     assert json.loads((untouched / "config.json").read_text())["config"]["lr"] == 0.0003
+
+
+def test_a_run_whose_output_goes_to_a_file_logs_each_groups_progress_and_time_left(tmp_path, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from harness import display
+    from harness.loop import GroupSpec, Progress
+
+    clock = [1000.0]
+    monkeypatch.setattr(display.time, "time", lambda: clock[0])
+    spec = GroupSpec("alpha", "sac", "walker-run", [0, 1], {"steps": 100_000}, tmp_path)
+    log = io.StringIO()
+    with display.Display([spec], Console(file=log, width=200), []) as d:
+        d.show(Progress(spec.name, 20_000, 100_000, 15.0))
+        clock[0] += 600  # 6,000 steps in 10 minutes: 10 steps/s, 74,000 steps left
+        d.show(Progress(spec.name, 26_000, 100_000, 12.0))
+        d.tick()
+        clock[0] += 60  # within PLAIN_EVERY_S of the last line: none
+        d.show(Progress(spec.name, 26_600, 100_000, 12.0))
+        d.tick()
+        clock[0] += 540  # the rate since the last line, not since the start: 9,000 steps in 10 minutes
+        d.show(Progress(spec.name, 35_000, 100_000, 12.0))
+        d.tick()
+    lines = [line for line in log.getvalue().splitlines() if "min left" in line]
+    assert len(lines) == 2, log.getvalue()
+    assert f"{spec.name}: step 26,000 of 100,000, 10.0 steps/s, about 123 min left" in lines[0]
+    assert f"{spec.name}: step 35,000 of 100,000, 15.0 steps/s, about 72 min left" in lines[1]
