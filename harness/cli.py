@@ -137,7 +137,9 @@ def run(
         raise UserError(f"--workers must be positive, got {n_workers}")
     p = planning.plan(s, seed_ids, agent_names, task_names, overrides, root, force, retry_failed, device)
 
-    table = Table(title=f"suite {s.name}: {len(p.groups)} run groups to train, {len(p.skipped)} runs skipped")
+    groups, skipped = len(p.groups), len(p.skipped)
+    table = Table(title=f"suite {s.name}: {groups} run group{'s' if groups != 1 else ''} to train, "
+                        f"{skipped} run{'s' if skipped != 1 else ''} skipped")
     for col in ("agent", "task", "seeds", "steps"):
         table.add_column(col, overflow="fold")  # a narrow terminal wraps a variant's long name, never cuts it
     for g in p.groups:

@@ -53,7 +53,7 @@ def test_retry_failed_says_which_runs_it_leaves(tmp_path, monkeypatch, capsys):
     args = ["run", "--suite", "smoke", "--agents", "sac", "--tasks", "cartpole-swingup", "--seeds", "3"]
     assert cli_main(monkeypatch, *args, "--retry-failed", "--dry-run", "--out", str(tmp_path)) == 0
     printed = " ".join(capsys.readouterr().out.split())
-    assert "1 run groups to train, 2 runs skipped" in printed
+    assert "1 run group to train, 2 runs skipped" in printed
     assert "sac/cartpole-swingup/seed=1: pending, not failed (--retry-failed trains only failed runs)" in printed
     assert "sac/cartpole-swingup/seed=2: unknown, not failed" in printed  # never started
 
@@ -104,6 +104,14 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path, monkeypatch, c
     pd.testing.assert_frame_equal(pd.read_parquet(dest / run.relative_to(suite_dir) / "evals.parquet"),
                                   pd.read_parquet(run / "evals.parquet"))
     assert cli_main(monkeypatch, "export", str(tmp_path / "nothing"), str(dest)) == 2
+
+    # Copied back into a new results root (the machine that trained them is gone), the exported
+    # runs count as done and the same command would train only the one that was not exported.
+    capsys.readouterr()
+    shutil.copytree(dest / "runs", tmp_path / "again" / "smoke" / "runs")
+    assert cli_main(monkeypatch, "run", *TINY_RUN, "--out", str(tmp_path / "again"), "--dry-run") == 0
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "1 run group to train, 3 runs skipped" in printed and printed.count(": done") == 3
 
 
 def test_dry_run_writes_nothing(tmp_path, monkeypatch, capsys):
