@@ -850,10 +850,15 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                     pairs = mine.merge(ref, on="seed", suffixes=("", "_ref"))
                     pair_lo, pair_hi = stats.paired_interval(pairs["return"], pairs["return_ref"])
                     by_seed = pairs.sort_values("seed")
+                    seed_diffs = (by_seed["return"] - by_seed["return_ref"]).to_numpy(float)
+                    # How many seeds agree with the mean difference's sign: a paired interval that a
+                    # lone seed cannot explain away needs most of them (its weak case, above).
+                    mean_sign = np.sign(seed_diffs.mean()) if len(seed_diffs) else 0.0
                     row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi,
                             "n_pairs": len(pairs), "paired_lo": pair_lo, "paired_hi": pair_hi,
                             "pair_correlation": pairs["return"].corr(pairs["return_ref"]) if len(pairs) > 2 else np.nan,
-                            "by_seed": " ".join(f"{d:+.0f}" for d in by_seed["return"] - by_seed["return_ref"])}
+                            "by_seed": " ".join(f"{d:+.0f}" for d in seed_diffs),
+                            "same_sign": int((np.sign(seed_diffs) == mean_sign).sum()) if mean_sign else 0}
                 rows.append(row)
             if len(ref):
                 b = curve(ref.assign(step=0), "return", style.band).iloc[0]
@@ -998,7 +1003,8 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     body = [[r.task, f"{r[key]:g}", f"{int(r.step):,}", int(r.n_seeds), f"{r['mean']:.1f}",
              f"{r[f'minus_{reference}']:+.1f}", interval(r.diff_lo, r.diff_hi),
              f"{interval(r.paired_lo, r.paired_hi)} ({int(r.n_pairs)}"
-             + (f", r = {r.pair_correlation:.2f})" if np.isfinite(r.pair_correlation) else ")"), r.by_seed]
+             + (f", r = {r.pair_correlation:.2f})" if np.isfinite(r.pair_correlation) else ")"),
+             f"{r.by_seed} ({int(r.same_sign)}/{int(r.n_pairs)})"]
             for _, r in rows.iterrows()]
     n = len(body)
     name = {"alpha": "α"}.get(key, key)
@@ -1010,11 +1016,12 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
             "actions and environment starts); r is the correlation of the pairs. Its weak case: where one "
             "arm's seeds fail now and then, five seeds often hold no failure and it sits tight around the "
             "others (coverage about 0.7 at one failure in five, simulated in `tests/test_stats.py`, against Welch's "
-            "0.89): read its row's differences by seed before trusting it where one stands apart. "
+            "0.89): read its row's differences by seed before trusting it where one stands apart; beside them, how many "
+            "seeds share the sign of the mean difference. "
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
             f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
             md_table(["task", name, "step", "seeds", "mean", f"− {reference}", "Welch 95%", "paired 95% (pairs, r)",
-                      "by seed"], body), ""]
+                      "by seed (same sign)"], body), ""]
 
 
 def pairs_section(pairs: pd.DataFrame) -> list[str]:

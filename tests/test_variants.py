@@ -231,28 +231,43 @@ def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
     assert (alpha["lo"], alpha["hi"]) == (0.25, 0.75)
 
 
-def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
-    """Three seeds whose runs under both settings move together (a seed's shared streams): the
-    paired interval is that of the per-seed differences, narrower than Welch's, and the report
-    lists it beside Welch's with the count of comparisons."""
+def one_alpha_against_sac(fixed: list[float]):
+    """The sensitivity figure and table of `sac-fixed` at α = 0.01 against `sac` returning 100, 300
+    and 500 on seeds 0, 1, 2 of one task, one evaluation each; and the member's final row."""
     from harness import report
 
     members = {"sac-fixed.alpha-0.01": 0.01}
-    returns = {"sac": [100.0, 300.0, 500.0], "sac-fixed.alpha-0.01": [90.0, 280.0, 470.0]}  # differences -10, -20, -30
+    returns = {"sac": [100.0, 300.0, 500.0], "sac-fixed.alpha-0.01": fixed}
     rows = [{"agent": agent, "task": "t", "seed": seed, "step": 10, "return": r}
             for agent, rs in returns.items() for seed, r in enumerate(rs)]
     style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
                          {"episodes": "1", "policy": "deterministic"})
     fig, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
                                     members, "alpha", style)
-    row = table[(table["measure"] == "final evaluation") & (table["agent"] != "sac")].iloc[0]
+    return fig, table, table[(table["measure"] == "final evaluation") & (table["agent"] != "sac")].iloc[0]
+
+
+@pytest.mark.parametrize("fixed, agree", [([105.0, 290.0, 470.0], 2), ([100.0, 300.0, 500.0], 0)])
+def test_the_sensitivity_table_counts_the_seeds_that_share_the_mean_differences_sign(fixed, agree):
+    _, _, row = one_alpha_against_sac(fixed)  # differences +5, -10, -30; then none at all
+    assert row["same_sign"] == agree
+
+
+def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
+    """Three seeds whose runs under both settings move together (a seed's shared streams): the
+    paired interval is that of the per-seed differences, narrower than Welch's, and the report
+    lists it beside Welch's with the count of comparisons."""
+    from harness import report
+
+    fig, table, row = one_alpha_against_sac([90.0, 280.0, 470.0])  # differences -10, -20, -30
     half = scipy.stats.t.ppf(0.975, 2) * 10 / np.sqrt(3)  # the differences' std is 10
     assert (row["minus_sac"], row["n_pairs"]) == (-20.0, 3)
     assert (row["paired_lo"], row["paired_hi"]) == pytest.approx((-20 - half, -20 + half))
     assert row["diff_hi"] - row["diff_lo"] > 10 * (row["paired_hi"] - row["paired_lo"])
     assert row["pair_correlation"] == pytest.approx(1.0, abs=0.01)
-    assert row["by_seed"] == "-10 -20 -30"  # seeds 0, 1, 2
+    assert row["by_seed"] == "-10 -20 -30" and row["same_sign"] == 3  # seeds 0, 1, 2
     text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    assert "| -10 -20 -30 (3/3) |" in text
     assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
     assert "The table makes 1 comparison:" in text
     # The figure's lower row draws that difference with the paired interval, against a line at 0.
