@@ -86,7 +86,7 @@ class Display:
             self.last_plain = now
             for line in self.plain_progress(now):
                 self.log(line)
-        if time.time() - self.last_beat > 10:
+        if now - self.last_beat > 10:
             for run in self.locked:
                 lock.heartbeat(run)
-            self.last_beat = time.time()
+            self.last_beat = now

@@ -851,8 +851,8 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                     pair_lo, pair_hi = stats.paired_interval(pairs["return"], pairs["return_ref"])
                     by_seed = pairs.sort_values("seed")
                     seed_diffs = (by_seed["return"] - by_seed["return_ref"]).to_numpy(float)
-                    # How many seeds agree with the mean difference's sign: a paired interval that a
-                    # lone seed cannot explain away needs most of them (its weak case, above).
+                    # How many seeds agree with the mean difference's sign: a paired interval that
+                    # one seed apart could fool (its weak case, in `sensitivity_rows`) needs most of them.
                     mean_sign = np.sign(seed_diffs.mean()) if len(seed_diffs) else 0.0
                     row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi,
                             "n_pairs": len(pairs), "paired_lo": pair_lo, "paired_hi": pair_hi,
