@@ -877,6 +877,9 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                 entries["where learned α ends: geometric mean, span over seeds"] = axis.axvline(
                     centre, color=style.color(reference), ls=":", lw=1.5)
             title += f"\nlearned α ends at {centre:.2g} ({alphas.min():.2g}–{alphas.max():.2g})"
+            for r in rows:  # how far each member sits from where learning put α, in decades
+                if r["task"] == task and r["agent"] in members:
+                    r["decades_from_learned"] = float(np.log10(r[key] / centre))
             rows.append({"task": task, "agent": reference, "measure": f"final {key}, geometric mean over seeds",
                          key: centre, "step": step, "n_seeds": len(alphas), "lo": alphas.min(), "hi": alphas.max()})
         return_axis(ax, style, title, lo, hi)
@@ -1000,7 +1003,9 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     def interval(lo: float, hi: float) -> str:
         return f"[{lo:+.1f}, {hi:+.1f}]" if np.isfinite(lo) else "-"
 
-    body = [[r.task, f"{r[key]:g}", f"{int(r.step):,}", int(r.n_seeds), f"{r['mean']:.1f}",
+    decades = "decades_from_learned" in rows and rows["decades_from_learned"].notna().any()
+    body = [[r.task, f"{r[key]:g}", *([f"{r.decades_from_learned:+.2f}" if np.isfinite(r.decades_from_learned) else "-"] if decades else []), f"{int(r.step):,}",
+             int(r.n_seeds), f"{r['mean']:.1f}",
              f"{r[f'minus_{reference}']:+.1f}", interval(r.diff_lo, r.diff_hi),
              f"{interval(r.paired_lo, r.paired_hi)} ({int(r.n_pairs)}"
              + (f", r = {r.pair_correlation:.2f})" if np.isfinite(r.pair_correlation) else ")"),
@@ -1018,10 +1023,12 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
             "others (coverage about 0.7 at one failure in five, simulated in `tests/test_stats.py`, against Welch's "
             "0.89): read its row's differences by seed before trusting it where one stands apart; beside them, how many "
             "seeds share the sign of the mean difference. "
+            + (f"Decades from learned {name}: log₁₀ of the member's {name} over the geometric mean of learned "
+               f"{name}'s final values on that task (−1: ten times smaller). " if decades else "") +
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
             f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
-            md_table(["task", name, "step", "seeds", "mean", f"− {reference}", "Welch 95%", "paired 95% (pairs, r)",
-                      "by seed (same sign)"], body), ""]
+            md_table(["task", name, *([f"decades from learned {name}"] if decades else []), "step", "seeds", "mean",
+                      f"− {reference}", "Welch 95%", "paired 95% (pairs, r)", "by seed (same sign)"], body), ""]
 
 
 def pairs_section(pairs: pd.DataFrame) -> list[str]:

@@ -229,6 +229,10 @@ def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
     ends = np.array([0.25, 0.50, 0.75])  # each seed's alpha at step 25, the last at or before 30
     assert alpha["alpha"] == pytest.approx(np.exp(np.log(ends).mean()))
     assert (alpha["lo"], alpha["hi"]) == (0.25, 0.75)
+    # Each member's distance from it in decades, in the table and in report.md's rows.
+    assert final.at["sac-fixed.alpha-0.1", "decades_from_learned"] == pytest.approx(np.log10(0.1 / alpha["alpha"]))
+    text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    assert "| decades from learned α |" in text and f"| t | 0.01 | {np.log10(0.01 / alpha['alpha']):+.2f} | 30 |" in text
 
 
 def one_alpha_against_sac(fixed: list[float]):
