@@ -1325,7 +1325,13 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    "−dim(A) (dashed)" + ("; `sac-fixed` and its variants keep α fixed and are shown for contrast"
                                          if (runs["base_agent"] == "sac-fixed").any() else "") + ".", ""]
         soft_agents = soft_critics(runs)
+        evaluated = set(scores["agent"])
         for (base, key, rest), members in sorted(swept.items(), key=lambda s: (s[0][0], s[0][1], natural(s[0][2]))):
+            # Only members with evaluations stand on the axis (one just started has none yet, and a
+            # foreign folder's may have been left out), and a sweep needs two of them.
+            members = {agent: value for agent, value in members.items() if agent in evaluated}
+            if len(members) < 2:
+                continue
             fig, table = sensitivity(scores, train, members, key, style, rest)
             name = f"sensitivity_{key}" + (f"_at_{re.sub(r'[^A-Za-z0-9.+-]+', '_', rest)}" if rest else "")
             written[name] = table

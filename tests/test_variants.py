@@ -125,6 +125,30 @@ def two_folders(tmp_path_factory):
     return root
 
 
+@pytest.mark.parametrize("unevaluated, drawn", [(["1"], "`sac-fixed` at 2 values of alpha (0.01, 0.1)"),
+                                               (["0.1", "1"], None)])
+def test_a_sweep_member_without_evaluations_is_left_off_its_figure(two_folders, tmp_path, unevaluated, drawn):
+    """Members whose runs have started but written no evaluation yet: the others are drawn if two
+    remain, and with fewer the report has no sensitivity section (it had crashed on no tasks)."""
+    import shutil
+
+    from harness import report
+
+    sweep = tmp_path / "sweep" / "study"
+    shutil.copytree(two_folders / "sweep" / "study", sweep)
+    for value in unevaluated:
+        for seed in (0, 1):
+            run = store.run_dir(sweep.parent, "study", f"sac-fixed.alpha-{value}", "cartpole-swingup", seed)
+            for kind in store.SCHEMAS:
+                (run / f"{kind}.parquet").unlink(missing_ok=True)
+    out = tmp_path / "report"
+    report.write_report([sweep, two_folders / "learned" / "study"], out, reps=20)
+    text = (out / "report.md").read_text()
+    assert ("## Sensitivity to alpha" in text) is (drawn is not None)
+    if drawn:
+        assert drawn in text
+
+
 def test_one_report_over_two_folders_with_a_sensitivity_figure(two_folders, tmp_path):
     from harness import report
 
