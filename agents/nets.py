@@ -6,6 +6,7 @@ so a lane's weights do not depend on which other lanes share the tensor.
 """
 
 import math
+from collections.abc import Iterable
 
 import torch
 from torch import nn
@@ -137,6 +138,17 @@ def polyak(target: nn.Module, online: nn.Module, tau: float) -> None:
     """target <- (1 - tau) * target + tau * online, in place."""
     with torch.no_grad():
         torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+
+
+def adam(params: Iterable[torch.Tensor], lr: float) -> torch.optim.Adam:
+    """Adam over lane-stacked weights, by torch's for-each implementation, not its fused one.
+
+    The fused CPU kernel rounds an element differently in its vectorised loop than in its scalar
+    tail, so a lane's weights would depend, in the last bit now and then, on where the lane sits
+    in the stacked tensor: on how many seeds share its group (a cheetah-run seed alone and in a
+    group of 2 parted after 43 updates). The for-each steps round every element alike.
+    """
+    return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 def lane_randn(generators: list[torch.Generator], shape: tuple[int, ...], device: torch.device) -> torch.Tensor:

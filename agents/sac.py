@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from agents.lanes import ActorCriticLanes
-from agents.nets import LaneMLP, TwinQ, lane_randn, polyak
+from agents.nets import LaneMLP, TwinQ, adam, lane_randn, polyak
 from agents.params import SHARED, Param, defaults
 
 PARAMS = {
@@ -76,9 +76,9 @@ class SAC(ActorCriticLanes):
         self.log_alpha = torch.full((len(init),), math.log(cfg["alpha"]), device=device,
                                     requires_grad=cfg["learn_alpha"])
         self.target_entropy = -float(act_dim)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg["lr"], fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg["lr"], fused=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg["lr"], fused=True) if cfg["learn_alpha"] else None
+        self.actor_opt = adam(self.actor.parameters(), cfg["lr"])
+        self.critic_opt = adam(self.critic.parameters(), cfg["lr"])
+        self.alpha_opt = adam([self.log_alpha], cfg["lr"]) if cfg["learn_alpha"] else None
 
     def _noise(self, batch: int) -> torch.Tensor:
         return lane_randn(self.generators, (batch, self.act_dim), self.device)

@@ -10,7 +10,7 @@ import copy
 import torch
 
 from agents.lanes import ActorCriticLanes
-from agents.nets import DeterministicActor, TwinQ, lane_randn, polyak
+from agents.nets import DeterministicActor, TwinQ, adam, lane_randn, polyak
 from agents.params import SHARED, Param, defaults
 
 PARAMS = {
@@ -34,8 +34,8 @@ class TD3(ActorCriticLanes):
         self.critic = TwinQ(init, obs_dim, act_dim, cfg["hidden"], cfg["depth"]).to(device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg["lr"], fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg["lr"], fused=True)
+        self.actor_opt = adam(self.actor.parameters(), cfg["lr"])
+        self.critic_opt = adam(self.critic.parameters(), cfg["lr"])
         # A tensor, not an int, so the checkpoint restores it in place with everything else.
         self.updates = torch.zeros((), dtype=torch.int64)
 

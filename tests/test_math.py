@@ -123,16 +123,35 @@ def lane_grads(module: torch.nn.Module, lane: int, lanes: int) -> dict[str, torc
             for name, p in module.named_parameters()}
 
 
+@pytest.mark.parametrize("n", [12, 20, 40])
+def test_a_lanes_adam_step_does_not_depend_on_the_lanes_beside_it(n):
+    # A lane's n values sit at offset k * n of the stacked tensor; an optimizer whose rounding
+    # depends on the offset (torch's fused CPU Adam: vector loop against scalar tail) parts them.
+    g = torch.Generator().manual_seed(0)
+    stacked = torch.randn(3, n, generator=g).requires_grad_()
+    alone = stacked[1:2].detach().clone().requires_grad_()
+    opt_stacked, opt_alone = nets.adam([stacked], 1e-3), nets.adam([alone], 1e-3)
+    for _ in range(1000):
+        grad = torch.randn(3, n, generator=g)
+        stacked.grad, alone.grad = grad, grad[1:2].clone()
+        opt_stacked.step()
+        opt_alone.step()
+    assert torch.equal(stacked[1:2], alone)
+
+
 @pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
 def test_each_seed_of_a_group_updates_exactly_as_it_would_alone(module, cls):
     # The agents sum their losses over seeds: lane k's gradient is then seed k's own, the one a
     # 1-seed agent gets. A mean over seeds would scale every gradient by 1/S (which Adam, being
     # scale-free, nearly hides in the weights), so the gradients are compared as well.
+    # Six action dimensions and many updates: a rounding that depends on a lane's place in the
+    # stacked tensors (fused Adam's, `nets.adam`) shows only now and then, and only where a
+    # lane's share of a tensor is not a multiple of the vector width.
     cfg = small(module.DEFAULTS)
-    group = cls(*agent_streams([0, 1]), 3, 2, cfg, CPU)
-    alone = [cls(*agent_streams([k]), 3, 2, cfg, CPU) for k in (0, 1)]
-    for step in range(2):  # TD3's actor and targets step every second update
-        b = batch(2, 16, 3, 2, seed=step)
+    group = cls(*agent_streams([0, 1]), 3, 6, cfg, CPU)
+    alone = [cls(*agent_streams([k]), 3, 6, cfg, CPU) for k in (0, 1)]
+    for step in range(200):  # fused Adam parted the lanes within 200 updates; TD3's actor steps every second
+        b = batch(2, 16, 3, 6, seed=step)
         metrics = group.update(b)
         for k, agent in enumerate(alone):
             own = agent.update({key: value[k:k + 1] for key, value in b.items()})
