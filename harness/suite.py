@@ -177,9 +177,11 @@ def _agents(names: object, variants: dict[str, Variant], where: str) -> list[str
 
 
 def load(name_or_path: str) -> Suite:
-    """Load a suite by name (a file in suites/) or by path, checking every name and key in it."""
+    """Load a suite by name (a file in suites/) or by path, checking every name and key in it. Only a
+    file is taken for a path: a suite's results folder is named after it (`results/dmc5`), so a
+    name must not be shadowed by a folder of that name where the command runs."""
     path = Path(name_or_path)
-    if not (path.suffix == ".toml" or path.exists()):
+    if not (path.suffix == ".toml" or path.is_file()):
         if name_or_path not in available():
             raise unknown("suite", name_or_path, available())
         path = SUITES_DIR / f"{name_or_path}.toml"

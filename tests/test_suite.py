@@ -91,6 +91,12 @@ def test_unknown_suite_name():
         suite.load("smok")
 
 
+def test_a_folder_named_like_a_suite_does_not_hide_it(tmp_path, monkeypatch):
+    (tmp_path / "smoke").mkdir()  # as in results/, where each suite has its folder
+    monkeypatch.chdir(tmp_path)
+    assert suite.load("smoke").name == "smoke"
+
+
 def test_any_dmc_task_is_valid(tmp_path):
     s = suite.load(write(tmp_path, 'agents = ["sac"]\ntasks = ["ball_in_cup-catch", "humanoid_CMU-run"]\n'))
     assert s.tasks == ["ball_in_cup-catch", "humanoid_CMU-run"]
