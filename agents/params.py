@@ -73,7 +73,9 @@ SHARED = {
     "depth": Param(2, 1, 32, doc="hidden layers of every network", source=f"{SAC_TABLE_1}; TD3 repo"),
     "lr": Param(3e-4, 0, 1, low_open=True, doc="learning rate of every Adam optimizer: networks and temperature",
                 source=f"{SAC_TABLE_1}; TD3 repo"),
-    "gamma": Param(0.99, 0, 1, high_open=True, doc="discount factor", source=SAC_TABLE_1),
+    "gamma": Param(0.99, 0, 1, high_open=True,
+                   doc="discount factor per chosen action (so a horizon in environment steps grows with action_repeat)",
+                   source=SAC_TABLE_1),
     "tau": Param(0.005, 0, 1, low_open=True, doc="polyak step of the target networks per update",
                  source=f"{SAC_TABLE_1}; Fujimoto et al. 2018"),
 }

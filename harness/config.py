@@ -24,7 +24,8 @@ LOOP_PARAMS = {
                         source="harness choice, shared by all agents (pytorch_sac: 5,000; TD3 repo: 25,000)"),
     "batch_size": Param(256, 1, 65_536, doc="transitions per minibatch", source=SAC_TABLE_1),
     "replay_size": Param(1_000_000, 1, 10_000_000, doc="transitions the replay buffer holds", source=SAC_TABLE_1),
-    "updates_per_step": Param(1, 1, 1000, doc="gradient updates per environment step", source=SAC_TABLE_1),
+    "updates_per_step": Param(1, 1, 1000, source=SAC_TABLE_1,
+                              doc="gradient updates per chosen action (held for action_repeat environment steps)"),
     # `auto` never reaches a run's configuration: planning makes it fp32 or bf16 (harness/precision.py).
     "precision": Param("auto", choices=("auto", "fp32", "bf16"),
                        doc="arithmetic of updates and actions: fp32, bf16 autocast, or auto: bf16 where the "

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from dm_env import StepType
 
 from harness.env import Env, split_task
 from harness.errors import UserError
@@ -20,6 +21,18 @@ def test_time_limit_is_a_truncation_not_a_terminal_state():
     steps = [env.step(np.zeros(1)) for _ in range(10)]
     assert not any(s.last for s in steps[:-1])
     assert steps[-1].truncated and not steps[-1].terminal and steps[-1].last
+
+
+def test_an_episode_dm_control_ends_with_a_discount_is_a_truncation():
+    # The tasks run without dm_control's own time limit, but an episode it ends anyway is over (it
+    # resets on the next step): a last step with discount 0 is terminal, with any other truncated.
+    env = Env("cartpole-swingup", 0, episode_steps=10)
+    env.reset()
+    real = env.dm.step
+    for discount, terminal in ((1.0, False), (0.0, True)):
+        env.dm.step = lambda a, d=discount: real(a)._replace(step_type=StepType.LAST, discount=d)
+        st = env.step(np.zeros(1))
+        assert st.last and st.terminal == terminal and st.truncated == (not terminal)
 
 
 def test_actions_outside_the_unit_box_are_rejected():

@@ -1,5 +1,6 @@
 """The update math of SAC, TD3 and DDPG, checked against direct computations."""
 
+import copy
 import math
 
 import numpy as np
@@ -28,6 +29,22 @@ def batch(seeds: int, b: int, obs_dim: int, act_dim: int, seed: int = 0) -> dict
         "next_obs": torch.randn(seeds, b, obs_dim, generator=g),
         "not_done": (torch.rand(seeds, b, generator=g) > 0.3).float(),
     }
+
+
+def scramble(*modules: torch.nn.Module) -> None:
+    """Move target networks away from the online ones they start as copies of, so that a formula
+    that read the wrong one shows."""
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for module in modules:
+            for p in module.parameters():
+                p.add_(0.1 * torch.randn(p.shape, generator=g))
+
+
+def replay_noise(agent, states: list) -> None:
+    """Put the agent's noise generators back where `states` left them, to draw the same noise again."""
+    for g, state in zip(agent.generators, states):
+        g.set_state(state)
 
 
 def test_squashed_log_prob_matches_torch_transformed_distribution():
@@ -61,11 +78,11 @@ def test_squashed_log_prob_is_finite_where_tanh_saturates():
 
 def test_sac_target_is_clipped_double_q_minus_entropy_term():
     agent = sac.SAC(*agent_streams([0, 1]), 3, 2, small(sac.DEFAULTS, alpha=0.3), CPU)
+    scramble(agent.critic_target)
     b = batch(2, 8, 3, 2)
     states = [g.get_state() for g in agent.generators]
     y = agent.target(b["reward"], b["next_obs"], b["not_done"])
-    for g, s in zip(agent.generators, states):
-        g.set_state(s)
+    replay_noise(agent, states)
     with torch.no_grad():
         noise = lane_randn(agent.generators, (8, 2), CPU)
         mean, log_std = agent.actor(b["next_obs"])
@@ -74,6 +91,40 @@ def test_sac_target_is_clipped_double_q_minus_entropy_term():
         q1, q2 = agent.critic_target(b["next_obs"], torch.tanh(u))
         expected = b["reward"] + 0.99 * b["not_done"] * (torch.minimum(q1, q2) - 0.3 * logp)
     assert torch.allclose(y, expected, atol=1e-6)
+
+
+def test_sac_gradients_are_those_of_its_critic_and_actor_losses():
+    # Recomputed from the networks as each loss saw them: the critic's from the target before the
+    # update, the actor's from the critic after its step, on the same noise draws (target's first).
+    # The actor's backward must leave the critic's gradient as the critic's loss left it.
+    agent = sac.SAC(*agent_streams([0, 1]), 3, 2, small(sac.DEFAULTS, alpha=0.3), CPU)
+    scramble(agent.critic_target)
+    actor, critic, critic_target = (copy.deepcopy(m) for m in (agent.actor, agent.critic, agent.critic_target))
+    b = batch(2, 16, 3, 2)
+    states = [g.get_state() for g in agent.generators]
+    agent.update(b)
+    replay_noise(agent, states)
+    with torch.no_grad():
+        next_act, next_logp = actor.sample(b["next_obs"], agent._noise(16))
+        next_q = critic_target(b["next_obs"], next_act).min(0).values
+        y = b["reward"] + 0.99 * b["not_done"] * (next_q - 0.3 * next_logp)
+    critic_loss = ((critic(b["obs"], b["action"]) - y) ** 2).mean(-1).sum()
+    expected = torch.autograd.grad(critic_loss, list(critic.parameters()))
+    assert all(torch.allclose(p.grad, e, atol=1e-6) for p, e in zip(agent.critic.parameters(), expected))
+    act, logp = actor.sample(b["obs"], agent._noise(16))
+    q1, q2 = agent.critic(b["obs"], act)
+    actor_loss = (0.3 * logp - torch.minimum(q1, q2)).mean(-1).sum()
+    expected = torch.autograd.grad(actor_loss, list(actor.parameters()))
+    assert all(torch.allclose(p.grad, e, atol=1e-6) for p, e in zip(agent.actor.parameters(), expected))
+
+
+def test_alpha_gradient_is_alpha_times_entropy_minus_minus_dim_a():
+    # Three action dimensions: the target entropy is -3, and a target of 0, -1 or -dim/2 would
+    # change the gradient, not only (as in the test above) possibly its sign.
+    agent = sac.SAC(*agent_streams([0, 1]), 4, 3, small(sac.DEFAULTS, alpha=0.5), CPU)
+    metrics = agent.update(batch(2, 32, 4, 3))
+    assert torch.allclose(metrics["alpha"], torch.full((2,), 0.5))
+    assert torch.allclose(agent.log_alpha.grad, 0.5 * (metrics["entropy"] + 3.0))
 
 
 def test_truncated_transitions_bootstrap_and_terminal_ones_do_not():
@@ -196,8 +247,54 @@ def test_td3_target_smoothing_noise_is_clipped_and_actions_stay_in_bounds():
     assert noise[inside].abs().max() > 0.45  # with std 5, the clip is reached
 
 
+def test_td3_target_is_the_twin_minimum_of_the_target_networks_at_a_smoothed_action():
+    agent = td3.TD3(*agent_streams([0, 1]), 3, 2, small(td3.DEFAULTS), CPU)
+    scramble(agent.actor_target, agent.critic_target)
+    b = batch(2, 8, 3, 2)
+    states = [g.get_state() for g in agent.generators]
+    y = agent.target(b["reward"], b["next_obs"], b["not_done"])
+    replay_noise(agent, states)
+    with torch.no_grad():
+        eps = (0.2 * lane_randn(agent.generators, (8, 2), CPU)).clamp(-0.5, 0.5)
+        q1, q2 = agent.critic_target(b["next_obs"], (agent.actor_target(b["next_obs"]) + eps).clamp(-1, 1))
+    assert torch.allclose(y, b["reward"] + 0.99 * b["not_done"] * torch.minimum(q1, q2), atol=1e-6)
+
+
+@pytest.mark.parametrize("module, cls", [(td3, td3.TD3), (ddpg, ddpg.DDPG)])
+def test_a_deterministic_actor_ascends_its_first_critic(module, cls):
+    # The actor's gradient is that of -Q1(s, pi(s)), Q1 as the critic's step left it (TD3 does not
+    # take the twin minimum here).
+    agent = cls(*agent_streams([0, 1]), 3, 2, small(module.DEFAULTS), CPU)
+    if cls is td3.TD3:
+        agent.update(batch(2, 16, 3, 2, seed=1))  # its actor steps on every second update
+    actor = copy.deepcopy(agent.actor)
+    b = batch(2, 16, 3, 2)
+    agent.update(b)
+    loss = -agent.critic(b["obs"], actor(b["obs"]))[0].mean(-1).sum()
+    expected = torch.autograd.grad(loss, list(actor.parameters()))
+    assert all(torch.allclose(p.grad, e, atol=1e-6) for p, e in zip(agent.actor.parameters(), expected))
+
+
 def params(module) -> torch.Tensor:
     return torch.cat([p.detach().flatten() for p in module.parameters()]).clone()
+
+
+@pytest.mark.parametrize("module, cls", [(sac, sac.SAC), (td3, td3.TD3), (ddpg, ddpg.DDPG)])
+def test_targets_follow_the_online_networks_by_polyak_averaging_after_each_update(module, cls):
+    # tau far from its default and targets moved away from the online networks: a target update
+    # that is missing, misweighted or made before the online step would show.
+    agent = cls(*agent_streams([0, 1]), 3, 2, small(module.DEFAULTS, tau=0.3), CPU)
+    pairs = [(agent.critic_target, agent.critic)]
+    if cls is not sac.SAC:
+        pairs.append((agent.actor_target, agent.actor))
+    scramble(*(target for target, _ in pairs))
+    for i in range(2):
+        before = [params(target) for target, _ in pairs]
+        agent.update(batch(2, 16, 3, 2, seed=i))
+        delayed = cls is td3.TD3 and i == 0  # TD3's targets move with its actor, every second update
+        for (target, online), old in zip(pairs, before):
+            expected = old if delayed else 0.7 * old + 0.3 * params(online)
+            assert torch.allclose(params(target), expected, atol=1e-6)
 
 
 def test_td3_actor_and_targets_update_every_second_critic_step():
@@ -224,6 +321,7 @@ def test_ddpg_actor_and_targets_update_every_step():
 
 def test_ddpg_target_uses_target_networks_without_smoothing():
     agent = ddpg.DDPG(*agent_streams([0]), 3, 2, small(ddpg.DEFAULTS), CPU)
+    scramble(agent.actor_target, agent.critic_target)
     b = batch(1, 8, 3, 2)
     y = agent.target(b["reward"], b["next_obs"], b["not_done"])
     with torch.no_grad():

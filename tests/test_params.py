@@ -31,7 +31,7 @@ def test_the_committed_docs_table_is_what_the_params_render():
 
 def test_the_table_has_a_row_per_default_and_names_who_has_it():
     table = paramdocs.table()
-    assert "| `gamma` | 0.99 | [0, 1) | all | discount factor |" in table
+    assert "| `gamma` | 0.99 | [0, 1) | all | discount factor per chosen action" in table
     assert "| `alpha` | 0.1 | (0, 10000] | `sac` |" in table and "| `alpha` | 0.2 | (0, 10000] | `sac-fixed` |" in table
     assert "| `policy_delay` | 2 | [1, 1,000] | `td3` |" in table
     assert "| `record` | true | true or false | all |" in table
