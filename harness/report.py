@@ -666,7 +666,7 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
         entries.append((Line2D([], [], color=style.color(agent), lw=2), f"{agent} ({count})"))
     ax.set_xlabel(r"normalized score $\tau$ (return / 1000)")
     ax.set_ylabel(r"fraction of runs with score > $\tau$")
-    ax.set_title("Performance profile at the final evaluation (95% CI)")
+    ax.set_title("Performance profile at the final evaluation (95% stratified bootstrap CI)")
     ax.set_xlim(0, 1)
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
@@ -1055,12 +1055,16 @@ def pairs_section(pairs: pd.DataFrame) -> list[str]:
             ""]
 
 
-def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame) -> list[str]:
+def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[str]:
     out = ["## Aggregates across tasks", "",
            "On return / 1000, by rliable's definitions: the mean and the median across tasks are of the per-task "
-           "mean scores, IQM and the optimality gap pool every run of every task. 95% CIs from a stratified "
-           "bootstrap (seeds resampled within each task). Optimality gap: mean of max(0, 1 − score), lower is "
-           "better. A budget row appears only where every task of that agent reached the budget.", ""]
+           "mean scores, IQM and the optimality gap pool every run of every task. 95% percentile CIs from a "
+           f"stratified bootstrap ({reps:,} resamples, seeds resampled within each task). With 5 seeds a task "
+           "they cover less often than 95%: resampling 5 seeds scales each task's variance by (5 − 1)/5 and "
+           "takes no account of the spread being estimated from 5; at 5 tasks × 5 seeds the mean's interval "
+           "covered about 0.89 and the median's 0.86 in simulation (`tests/test_stats.py`). Optimality gap: "
+           "mean of max(0, 1 − score), lower is better. A budget row appears only where every task of that "
+           "agent reached the budget.", ""]
     metrics = list(stats.AGGREGATES)
     for label, g in agg.groupby("budget", sort=False):
         rows = []
@@ -1310,13 +1314,15 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                "key where a source measured otherwise than we do), and a short line of each agent's colour for "
                "our mean at that step.", ""]
         md += performance_section(perf, protocol)
-        md += aggregates_section(agg, poi) + pairs_section(by_task)
+        md += aggregates_section(agg, poi, reps) + pairs_section(by_task)
         efficiency = save(sample_efficiency_figure(scores, seed, reps, style), figures, "sample_efficiency")
         profile = save(profile_figure(at_final(scores), seed, reps, style), figures, "performance_profile")
         md += ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",
-               "IQM of return / 1000 at each step where all of an agent's tasks were evaluated.", "",
+               "IQM of return / 1000 at each step where all of an agent's tasks were evaluated; band: 95% "
+               f"percentile interval of a stratified bootstrap ({reps:,} resamples), as in the aggregates.", "",
                "### Performance profile", "", image(profile, "performance profile"), "",
-               "Fraction of runs (averaged over tasks) whose final score exceeds τ.", ""]
+               "Fraction of runs (averaged over tasks) whose final score exceeds τ; band: 95% percentile interval "
+               f"of a stratified bootstrap ({reps:,} resamples).", ""]
         temperature = temperature_figure(train, style) if not train.empty else None
         if temperature:
             md += ["## SAC temperature and entropy", "",

@@ -163,6 +163,21 @@ def test_a_5_seed_iqm_bootstrap_interval_undercovers_as_the_report_says():
     assert 0.86 <= covered / trials <= 0.93
 
 
+def test_5_seed_aggregate_intervals_undercover_as_the_report_says():
+    """The report's aggregates say the mean's interval covers about 0.89 and the median's 0.86 at
+    5 tasks x 5 seeds: these are those numbers, on tasks of different means and spreads."""
+    means, spreads = np.array([0.2, 0.35, 0.5, 0.6, 0.8]), np.array([0.05, 0.1, 0.15, 0.1, 0.2])
+    for aggregate, truth, low, high in ((stats.aggregate_mean, means.mean(), 0.86, 0.92),
+                                        (stats.aggregate_median, np.median(means), 0.83, 0.90)):
+        data_rng, boot_rng = np.random.default_rng(0), np.random.default_rng(1)
+        trials, covered = 1000, 0
+        for _ in range(trials):
+            scores = [data_rng.normal(m, sd, size=5) for m, sd in zip(means, spreads)]
+            _, lo, hi = stats.stratified_ci(scores, aggregate, boot_rng, reps=1000)
+            covered += lo <= truth <= hi
+        assert low <= covered / trials <= high
+
+
 def test_the_welch_interval_keeps_its_coverage_with_5_seeds_a_side_and_unequal_spreads():
     rng = np.random.default_rng(0)
     trials, covered = 2000, 0
