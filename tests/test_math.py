@@ -118,9 +118,9 @@ def test_sac_gradients_are_those_of_its_critic_and_actor_losses():
     assert all(torch.allclose(p.grad, e, atol=1e-6) for p, e in zip(agent.actor.parameters(), expected))
 
 
-def test_alpha_gradient_is_alpha_times_entropy_minus_minus_dim_a():
+def test_alpha_gradient_is_alpha_times_the_entropy_above_a_target_of_minus_dim_a():
     # Three action dimensions: the target entropy is -3, and a target of 0, -1 or -dim/2 would
-    # change the gradient, not only (as in the test above) possibly its sign.
+    # change the gradient, not only (as the sign test below checks) possibly its sign.
     agent = sac.SAC(*agent_streams([0, 1]), 4, 3, small(sac.DEFAULTS, alpha=0.5), CPU)
     metrics = agent.update(batch(2, 32, 4, 3))
     assert torch.allclose(metrics["alpha"], torch.full((2,), 0.5))
