@@ -76,16 +76,16 @@ class Env:
         if action.shape != (self.act_dim,) or not np.all(np.abs(action) <= 1.0):
             raise ValueError(f"{self.task}: action must have shape ({self.act_dim},) within [-1, 1], got {action}")
         scaled = self.low + (action + 1.0) * 0.5 * (self.high - self.low)
-        reward, terminal, ended = 0.0, False, False
+        reward, terminal = 0.0, False
         for _ in range(self.action_repeat):
             ts = self.dm.step(scaled)
             reward += ts.reward or 0.0
             self.t += 1
             if ts.last():
-                # dm_control resets on the next step either way; only a zero discount is terminal.
-                terminal, ended = ts.discount == 0.0, True
+                terminal = ts.discount == 0.0
                 break
-        truncated = not terminal and (ended or self.t >= self.episode_steps)
+        # dm_control resets after any last step; only a zero discount makes it terminal.
+        truncated = not terminal and (ts.last() or self.t >= self.episode_steps)
         return Step(self._flat(ts.observation), reward, terminal, truncated)
 
     def idle(self) -> bool:
