@@ -362,6 +362,24 @@ def curve(g: pd.DataFrame, column: str, band: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["step", "mean", "lo", "hi", "n"])
 
 
+def bandless(scores: pd.DataFrame, band: str) -> list[str]:
+    """The curves ('agent on task') with a step only one seed reached: there a 'std' or 'ci' band has no
+    width, and the figure must say so rather than look certain."""
+    if band in ("minmax", "none"):
+        return []
+    counts = scores.groupby(["agent", "task", "step"])["seed"].nunique()
+    lone = counts[counts < 2].reset_index()
+    return [f"{a} on {t}" for a, t in lone[["agent", "task"]].drop_duplicates().itertuples(index=False)]
+
+
+def bandless_note(cells: list[str]) -> str:
+    """A caption's clause for `bandless` curves: named where they are few, counted where many."""
+    if not cells:
+        return ""
+    named = ", ".join(cells) if len(cells) <= 3 else f"{len(cells)} curves"
+    return f"; no band where one seed alone was evaluated ({named})"
+
+
 def iqm_curve(scores: pd.DataFrame, agent: str, seed: int, reps: int) -> pd.DataFrame:
     """IQM over tasks and seeds of return / 1000 at each step every one of the agent's tasks was evaluated at."""
     d = scores[scores["agent"] == agent]
@@ -629,7 +647,8 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
     points = published_entries(shown_refs, labels, style)
     ours = [(Line2D([], [], color="0.3", lw=1.5), "our mean at a published step")] if points else []
     legend(grid, [agent_entries(agents, style), ours + points])
-    grid.fig.suptitle(f"Evaluation return, mean over seeds (band: {band_name(style.band)})"
+    grid.fig.suptitle(f"Evaluation return, mean over seeds (band: {band_name(style.band)}"
+                      f"{bandless_note(bandless(scores, style.band))})"
                       + ("\npublished points: mean ± std across their seeds, ⚠ where measured otherwise than ours"
                          if points else ""))
     return grid.fig
@@ -1076,14 +1095,15 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[
         out += [f"### {title}", "",
                 md_table(["agent", *metrics, "tasks", "runs"], rows), ""]
     if len(poi):
-        pairs = len(poi[["agent", "other"]].drop_duplicates())
+        pairs, budgets = len(poi[["agent", "other"]].drop_duplicates()), poi["budget"].nunique()
         out += ["### Probability of improvement", "",
                 "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½; at "
                 "`final`, each task at the furthest step both reached); "
-                f"above 0.5 favours A. 95% CIs from {POI_INTERVAL} The table compares {pairs} "
-                f"pair{'s' if pairs != 1 else ''} at {poi['budget'].nunique()} budget"
-                f"{'s' if poi['budget'].nunique() != 1 else ''}: an interval that leaves out 0.5 somewhere among "
-                "them is less telling than one alone.", "",
+                f"above 0.5 favours A. 95% CIs from {POI_INTERVAL} The table makes {len(poi)} "
+                f"comparison{'s' if len(poi) != 1 else ''} ({pairs} pair{'s' if pairs != 1 else ''}, "
+                f"{budgets} budget{'s' if budgets != 1 else ''}; a pair appears at a budget only where both "
+                "reached it): an interval that leaves out 0.5 somewhere among them is less telling than one alone.",
+                "",
                 md_table(["budget", "A", "B", "P(A > B)", "95% CI", "tasks"],
                          [[r.budget, r.agent, r.other, f"{r.probability:.3f}", f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
                            r.n_tasks] for r in poi.itertuples()]), ""]
@@ -1308,6 +1328,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         curves = save(learning_curves_figure(scores, refs, style, per_seed), figures, "learning_curves")
         md += ["## Learning curves", "", image(curves, "learning curves"), "",
                f"One panel per task ({y_range}); lines are the mean over seeds; band: {band_name(band)}"
+               + bandless_note(bandless(scores, band))
                + ("; thin lines are single seeds" if per_seed else "")
                + ". Beside each panel, published numbers up to our last step, one column per step they were "
                "published at: open markers with ± std error bars, coloured by agent and shaped by source (⚠ in the "

@@ -476,3 +476,23 @@ def test_a_temperature_axis_with_few_powers_of_ten_is_labelled_between_them():
     lo, hi = ax.get_ylim()
     shown = [t for t in ax.yaxis.get_majorticklocs() if lo <= t <= hi]
     assert ax.get_yscale() == "log" and len(shown) >= 3, shown
+
+
+def test_a_curve_one_seed_reached_is_named_where_its_band_has_no_width():
+    scores = rising({"cheetah-run": 300.0, "walker-run": 400.0})
+    lone = (scores["agent"] == "td3") & (scores["task"] == "walker-run") & (scores["seed"] == 1)
+    scores = scores[~(lone & (scores["step"] == 100_000))]  # td3's seed 1 on walker-run stopped at 50k
+    assert report.bandless(scores, "std") == report.bandless(scores, "ci") == ["td3 on walker-run"]
+    assert report.bandless(scores, "minmax") == report.bandless(rising(FIVE), "std") == []
+    fig = report.learning_curves_figure(scores, report.reference.load()[:0], style(), per_seed=False)
+    assert "no band where one seed alone was evaluated (td3 on walker-run)" in fig._suptitle.get_text()
+    assert report.bandless_note(["a", "b", "c", "d"]) == "; no band where one seed alone was evaluated (4 curves)"
+
+
+def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
+    # sac-td3 at both budgets, sac-ddpg only at the final one: three comparisons, not 2 pairs × 2 budgets.
+    poi = pd.DataFrame([{"budget": b, "agent": "sac", "other": o, "probability": 0.6, "ci_low": 0.4,
+                         "ci_high": 0.8, "n_tasks": 2} for b, o in (("final", "td3"), ("100k", "td3"),
+                                                                     ("final", "ddpg"))])
+    text = "\n".join(report.aggregates_section(pd.DataFrame(columns=["budget"]), poi, 200))
+    assert "The table makes 3 comparisons (2 pairs, 2 budgets; a pair appears at a budget only where both" in text
