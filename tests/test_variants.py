@@ -190,7 +190,7 @@ def test_the_same_runs_with_another_configuration_in_two_folders_are_arms_of_the
     assert "each setting is an agent of its own here (`sac.lr-0.0003`, `sac.lr-0.001`), never mixed with another; each is compared with the numbers published for `sac`" in text
     poi = pd.read_csv(out / "tables" / "probability_of_improvement.csv")
     assert set(zip(poi["agent"], poi["other"])) == {tuple(arms)}  # the arms against each other, no `sac` left
-    assert "The table compares 1 pair at" in text
+    assert "The table makes 1 comparison (1 pair, 1 budget;" in text
     pairs = pd.read_csv(out / "tables" / "pairs.csv")
     assert list(zip(pairs["task"], pairs["agent"], pairs["other"], pairs["n_agent"], pairs["n_other"])) == [
         ("cartpole-swingup", *arms, 2, 2)]
