@@ -362,14 +362,16 @@ def curve(g: pd.DataFrame, column: str, band: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["step", "mean", "lo", "hi", "n"])
 
 
+def one_seed(c: pd.DataFrame, band: str) -> bool:
+    """Whether a `curve` has a step one seed alone reached: there a 'std' or 'ci' band has no width,
+    and its figure must say so rather than look certain."""
+    return band in ("std", "ci") and bool((c["n"] < 2).any())
+
+
 def bandless(scores: pd.DataFrame, band: str) -> list[str]:
-    """The curves ('agent on task') with a step only one seed reached: there a 'std' or 'ci' band has no
-    width, and the figure must say so rather than look certain."""
-    if band in ("minmax", "none"):
-        return []
-    counts = scores.groupby(["agent", "task", "step"])["seed"].nunique()
-    lone = counts[counts < 2].reset_index()
-    return [f"{a} on {t}" for a, t in lone[["agent", "task"]].drop_duplicates().itertuples(index=False)]
+    """The learning curves ('agent on task') that `one_seed` finds."""
+    return [f"{agent} on {task}" for (agent, task), g in scores.groupby(["agent", "task"])
+            if one_seed(curve(g, "return", band), band)]
 
 
 def bandless_note(cells: list[str]) -> str:
@@ -701,6 +703,7 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
     tasks = sorted(d["task"].unique())
     agents = ordered(d["agent"].unique())
     grid = panels(len(tasks), rows=2, height=2.8)
+    lone: set[str] = set()
     for i, task in enumerate(tasks):
         t = d[d["task"] == task]
         for agent in agents:
@@ -709,6 +712,8 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
                 b = curve(binned(g, column), column, style.band)
                 if b.empty:
                     continue
+                if one_seed(b, style.band):
+                    lone.add(f"{agent} on {task}")
                 grid.axes[r, i].plot(b["step"], b["mean"], color=style.color(agent), lw=1.8)
                 grid.axes[r, i].fill_between(b["step"], b["lo"], b["hi"], color=style.color(agent), alpha=0.2, lw=0)
         positive = t["alpha"][t["alpha"] > 0]
@@ -727,7 +732,7 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
     target_entry = (Line2D([], [], color="black", ls="--", lw=1), "target entropy −dim(A), nats")
     legend(grid, [[*agent_entries(agents, style), target_entry]])
     grid.fig.suptitle(f"SAC temperature and policy entropy over training\n(mean over seeds; band: "
-                      f"{band_name(style.band)})")
+                      f"{band_name(style.band)}{bandless_note(sorted(lone))})")
     return grid.fig
 
 
@@ -764,6 +769,7 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
     tasks = sorted(set(scores["task"]) | set(soft["task"]))
     grid = panels(len(tasks), rows=len(rows))
     agents = []
+    lone: set[str] = set()
     for r, (data, target, label) in enumerate(rows):
         for i, task in enumerate(tasks):
             ax, t = grid.axes[r, i], data[data["task"] == task]
@@ -772,6 +778,8 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
                 g = t[t["agent"] == agent]
                 for column, ls in (("q_initial", "-"), (target, "--")):
                     c = curve(g, column, style.band)
+                    if one_seed(c, style.band):
+                        lone.add(f"{agent} on {task}")
                     ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.6, ls=ls)
                     ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.12, lw=0)
             finish_axis(ax, task if r == 0 else None, label)
@@ -780,7 +788,7 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
               (Line2D([], [], color="0.3", lw=1.6, ls="--"), "return it predicts, measured")]
     legend(grid, [agent_entries(ordered(set(agents)), style), styles])
     grid.fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band: "
-                      f"{band_name(style.band)})")
+                      f"{band_name(style.band)}{bandless_note(sorted(lone))})")
     return grid.fig
 
 
@@ -840,6 +848,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     grid = panels(len(tasks), rows=2 if has_reference else 1, height=2.6 if has_reference else 3.2)
     rows = []
     entries: dict[str, object] = {}
+    lone: set[str] = set()
     for i, task in enumerate(tasks):
         ax = grid.axes[0, i]
         t = d[d["task"] == task]
@@ -853,6 +862,8 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
         for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
             swept = data[data["agent"].isin(members)].assign(at=lambda x: x["agent"].map(members))
             c = curve(swept.rename(columns={"step": "at_step", "at": "step"}), "return", style.band)
+            if one_seed(c, style.band):
+                lone.add(f"{swept_name} on {task}")
             entries[f"{swept_name}: {label}"], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
             ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
             lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
@@ -881,6 +892,8 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                 rows.append(row)
             if len(ref):
                 b = curve(ref.assign(step=0), "return", style.band).iloc[0]
+                if one_seed(pd.DataFrame([b]), style.band):
+                    lone.add(f"{reference} on {task}")
                 ax.axhspan(b["lo"], b["hi"], color=style.color(reference), alpha=0.12, lw=0)
                 entries[f"learned {name} ({reference}): {label}"] = ax.axhline(b["mean"], color=style.color(reference),
                                                                              lw=1.5, ls=ls)
@@ -924,7 +937,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
         grid.axes[-1, i].set_xlabel(swept_name + (" (log scale)" if log else ""))
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
     grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {rest}" if rest else "")
-                      + f"\n(mean over seeds; band: {band_name(style.band)})")
+                      + f"\n(mean over seeds; band: {band_name(style.band)}{bandless_note(sorted(lone))})")
     return grid.fig, pd.DataFrame(rows)
 
 

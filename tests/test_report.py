@@ -487,6 +487,12 @@ def test_a_curve_one_seed_reached_is_named_where_its_band_has_no_width():
     fig = report.learning_curves_figure(scores, report.reference.load()[:0], style(), per_seed=False)
     assert "no band where one seed alone was evaluated (td3 on walker-run)" in fig._suptitle.get_text()
     assert report.bandless_note(["a", "b", "c", "d"]) == "; no band where one seed alone was evaluated (4 curves)"
+    steps = np.arange(1_000, 30_001, 1_000)
+    train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
+                          "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
+    for band, said in (("ci", True), ("minmax", False)):
+        fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), band, "task", OURS))
+        assert ("(sac on cartpole-swingup)" in fig._suptitle.get_text()) == said
 
 
 def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
