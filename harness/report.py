@@ -884,10 +884,13 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                     # How many seeds agree with the mean difference's sign: a paired interval that
                     # one seed apart could fool (its weak case, in `sensitivity_rows`) needs most of them.
                     mean_sign = np.sign(seed_diffs.mean()) if len(seed_diffs) else 0.0
+                    # The paired interval's centre is the mean over the seeds both sides have, which
+                    # parts from the difference of means where a seed is missing on one side.
                     row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi,
-                            "n_pairs": len(pairs), "paired_lo": pair_lo, "paired_hi": pair_hi,
+                            "n_pairs": len(pairs), "paired_mean": seed_diffs.mean() if len(seed_diffs) else np.nan,
+                            "paired_lo": pair_lo, "paired_hi": pair_hi,
                             "pair_correlation": pairs["return"].corr(pairs["return_ref"]) if len(pairs) > 2 else np.nan,
-                            "by_seed": " ".join(f"{d:+.0f}" for d in seed_diffs),
+                            "by_seed": " ".join(f"{d:+.1f}" for d in seed_diffs),
                             "same_sign": int((np.sign(seed_diffs) == mean_sign).sum()) if mean_sign else 0}
                 rows.append(row)
             if len(ref):
@@ -920,12 +923,14 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
             # the interval paired by seed (sensitivity_rows says why), against a line at 0.
             below = grid.axes[1, i]
             diffs = [r for r in rows if r["task"] == task and r["measure"] == "final evaluation"
-                     and r["agent"] != reference]
-            gap = np.array([r[f"minus_{reference}"] for r in diffs])
-            err = np.array([[r["paired_lo"] for r in diffs], [r["paired_hi"] for r in diffs]]) - gap
+                     and r["agent"] != reference and np.isfinite(r.get("paired_mean", np.nan))]
             below.axhline(0, color=style.color(reference), lw=1.2)
-            entries[f"fixed {name} − learned, final evaluation: paired 95% t interval"] = below.errorbar(
-                [r[key] for r in diffs], gap, yerr=np.abs(err), fmt="o", color="0.2", ms=4, capsize=3, lw=1.2)
+            if diffs:  # a task may have members but no reference runs yet
+                gap = np.array([r["paired_mean"] for r in diffs])
+                err = np.array([[r["paired_lo"] for r in diffs], [r["paired_hi"] for r in diffs]]) - gap
+                entries[f"fixed {name} − learned, final evaluation: mean over seeds with paired 95% t interval"] = (
+                    below.errorbar([r[key] for r in diffs], gap, yerr=np.abs(err), fmt="o", color="0.2", ms=4,
+                                   capsize=3, lw=1.2))
             below.set_ylabel(f"{swept_name} − {reference} (return)")
             below.grid(alpha=0.3)
         for axis in grid.axes[:, i]:
@@ -1031,6 +1036,7 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     rows = table[(table["measure"] == "final evaluation") & (table["agent"] != reference)]
     if reference is None or f"minus_{reference}" not in rows or rows[f"minus_{reference}"].isna().all():
         return []
+    rows = rows[rows[f"minus_{reference}"].notna()]  # a task with members but no reference runs has no row
 
     def interval(lo: float, hi: float) -> str:
         return f"[{lo:+.1f}, {hi:+.1f}]" if np.isfinite(lo) else "-"
@@ -1039,7 +1045,7 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     body = [[r.task, f"{r[key]:g}", *([f"{r.decades_from_learned:+.2f}" if np.isfinite(r.decades_from_learned) else "-"] if decades else []), f"{int(r.step):,}",
              int(r.n_seeds), f"{r['mean']:.1f}",
              f"{r[f'minus_{reference}']:+.1f}", interval(r.diff_lo, r.diff_hi),
-             f"{interval(r.paired_lo, r.paired_hi)} ({int(r.n_pairs)}"
+             f"{r.paired_mean:+.1f} {interval(r.paired_lo, r.paired_hi)} ({int(r.n_pairs)}"
              + (f", r = {r.pair_correlation:.2f})" if np.isfinite(r.pair_correlation) else ")"),
              f"{r.by_seed} ({int(r.same_sign)}/{int(r.n_pairs)})"]
             for _, r in rows.iterrows()]
@@ -1047,7 +1053,8 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     name = {"alpha": "α"}.get(key, key)
     return [f"Each fixed {name} at its task's final evaluation above, against `{reference}` there: the difference "
             "of mean returns with two 95% t intervals. Welch's treats the two sides as independent samples. The "
-            "paired one takes the difference seed by seed: seeds are independent draws, so their pairs are too, "
+            "paired one takes the difference seed by seed, centred on its mean over the seeds both sides have (the "
+            "difference of means unless a seed is missing on one side): seeds are independent draws, so their pairs are too, "
             "and where a seed's two runs share its random streams they move together, which narrows it (under one "
             "seeding scheme, arms that differ only in a scalar such as α draw the same initial weights, warm-up "
             "actions and environment starts); r is the correlation of the pairs. Its weak case: where one "
@@ -1060,7 +1067,7 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
             f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
             md_table(["task", name, *([f"decades from learned {name}"] if decades else []), "step", "seeds", "mean",
-                      f"− {reference}", "Welch 95%", "paired 95% (pairs, r)", "by seed (same sign)"], body), ""]
+                      f"− {reference}", "Welch 95%", "paired: mean, 95% (pairs, r)", "by seed (same sign)"], body), ""]
 
 
 def pairs_section(pairs: pd.DataFrame) -> list[str]:

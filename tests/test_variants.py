@@ -293,9 +293,9 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     assert (row["paired_lo"], row["paired_hi"]) == pytest.approx((-20 - half, -20 + half))
     assert row["diff_hi"] - row["diff_lo"] > 10 * (row["paired_hi"] - row["paired_lo"])
     assert row["pair_correlation"] == pytest.approx(1.0, abs=0.01)
-    assert row["by_seed"] == "-10 -20 -30" and row["same_sign"] == 3  # seeds 0, 1, 2
+    assert row["by_seed"] == "-10.0 -20.0 -30.0" and row["same_sign"] == 3  # seeds 0, 1, 2
     text = "\n".join(report.sensitivity_rows(table, "alpha"))
-    assert "| -10 -20 -30 (3/3) |" in text
+    assert "| -20.0 [" in text and "| -10.0 -20.0 -30.0 (3/3) |" in text
     assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
     assert "The table makes 1 comparison:" in text
     # The figure's lower row draws that difference with the paired interval, against a line at 0.
@@ -304,6 +304,32 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     assert bar.lines[0].get_ydata().tolist() == [-20.0]
     (segment,) = bar.lines[2][0].get_segments()
     assert sorted(segment[:, 1]) == pytest.approx([-20 - half, -20 + half])
+
+
+def test_a_seed_missing_on_one_side_leaves_the_paired_interval_centred_on_the_pairs():
+    """sac has seeds 0-2, the member 0-1 (differences -10, -20): the difference of means (-100 here)
+    is not the paired interval's centre, and the figure draws the pairs' mean with it. A second task
+    whose reference has not run yet has no difference to draw, and no row in the table."""
+    from harness import report
+
+    members = {"sac-fixed.alpha-0.01": 0.01}
+    returns = {("sac", "t"): [100.0, 300.0, 500.0], ("sac-fixed.alpha-0.01", "t"): [90.0, 280.0],
+               ("sac-fixed.alpha-0.01", "u"): [1.0, 2.0]}
+    rows = [{"agent": agent, "task": task, "seed": seed, "step": 10, "return": r}
+            for (agent, task), rs in returns.items() for seed, r in enumerate(rs)]
+    style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
+                         {"episodes": "1", "policy": "deterministic"})
+    fig, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
+                                    members, "alpha", style)
+    row = table[(table["measure"] == "final evaluation") & (table["agent"] != "sac") & (table["task"] == "t")].iloc[0]
+    half = scipy.stats.t.ppf(0.975, 1) * np.std([-10.0, -20.0], ddof=1) / np.sqrt(2)
+    assert (row["minus_sac"], row["paired_mean"], row["n_pairs"]) == (-115.0, -15.0, 2)
+    assert (row["paired_lo"], row["paired_hi"]) == pytest.approx((-15 - half, -15 + half))
+    below = [ax for ax in fig.axes if ax.get_ylabel() == "fixed α − sac (return)"]
+    (bar,) = below[0].containers
+    assert bar.lines[0].get_ydata().tolist() == [-15.0] and not below[1].containers
+    text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    assert "| t | 0.01 |" in text and "| u |" not in text and "The table makes 1 comparison:" in text
 
 
 def test_a_sweep_value_that_is_no_finite_number_is_no_sweep_member():
