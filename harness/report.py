@@ -881,14 +881,14 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                     pair_lo, pair_hi = stats.paired_interval(pairs["return"], pairs["return_ref"])
                     by_seed = pairs.sort_values("seed")
                     seed_diffs = (by_seed["return"] - by_seed["return_ref"]).to_numpy(float)
-                    # How many seeds agree with the mean difference's sign: a paired interval that
-                    # one seed apart could fool (its weak case, in `sensitivity_rows`) needs most of them.
-                    mean_sign = np.sign(seed_diffs.mean()) if len(seed_diffs) else 0.0
-                    # The paired interval's centre is the mean over the seeds both sides have, which
+                    # The paired interval's centre: the mean over the seeds both sides have, which
                     # parts from the difference of means where a seed is missing on one side.
+                    paired_mean = float(seed_diffs.mean()) if len(seed_diffs) else np.nan
+                    # How many seeds agree with its sign: a paired interval that one seed apart
+                    # could fool (its weak case, in `sensitivity_rows`) needs most of them.
+                    mean_sign = np.sign(paired_mean) if len(seed_diffs) else 0.0
                     row |= {f"minus_{reference}": r.mean - ref_returns.mean(), "diff_lo": diff_lo, "diff_hi": diff_hi,
-                            "n_pairs": len(pairs), "paired_mean": seed_diffs.mean() if len(seed_diffs) else np.nan,
-                            "paired_lo": pair_lo, "paired_hi": pair_hi,
+                            "n_pairs": len(pairs), "paired_mean": paired_mean, "paired_lo": pair_lo, "paired_hi": pair_hi,
                             "pair_correlation": pairs["return"].corr(pairs["return_ref"]) if len(pairs) > 2 else np.nan,
                             "by_seed": " ".join(f"{d:+.1f}" for d in seed_diffs),
                             "same_sign": int((np.sign(seed_diffs) == mean_sign).sum()) if mean_sign else 0}
