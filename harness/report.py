@@ -369,7 +369,7 @@ def one_seed(c: pd.DataFrame, band: str) -> bool:
 
 
 def bandless(scores: pd.DataFrame, band: str) -> list[str]:
-    """The learning curves ('agent on task') that `one_seed` finds."""
+    """The learning curves ('agent on task') that `one_seed` finds, for report.md's caption."""
     return [f"{agent} on {task}" for (agent, task), g in scores.groupby(["agent", "task"])
             if one_seed(curve(g, "return", band), band)]
 
@@ -626,6 +626,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
                                      dtype=bool)]
     labels = sorted(shown_refs["label"].unique())
     grid = panels(len(tasks), width=5.0, side=0.25 if len(shown_refs) else 0.0)
+    lone: list[str] = []
     for i, task in enumerate(tasks):
         ax, t = grid.axes[0, i], scores[scores["task"] == task]
         lo, hi = np.inf, -np.inf
@@ -634,6 +635,8 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
             if g.empty:
                 continue
             c = curve(g, "return", style.band)
+            if one_seed(c, style.band):
+                lone.append(f"{agent} on {task}")
             ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.8)
             ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.2, lw=0)
             lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
@@ -650,7 +653,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
     ours = [(Line2D([], [], color="0.3", lw=1.5), "our mean at a published step")] if points else []
     legend(grid, [agent_entries(agents, style), ours + points])
     grid.fig.suptitle(f"Evaluation return, mean over seeds (band: {band_name(style.band)}"
-                      f"{bandless_note(bandless(scores, style.band))})"
+                      f"{bandless_note(sorted(lone))})"
                       + ("\npublished points: mean ± std across their seeds, ⚠ where measured otherwise than ours"
                          if points else ""))
     return grid.fig
@@ -894,9 +897,10 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                             "same_sign": int((np.sign(seed_diffs) == mean_sign).sum()) if mean_sign else 0}
                 rows.append(row)
             if len(ref):
-                b = curve(ref.assign(step=0), "return", style.band).iloc[0]
-                if one_seed(pd.DataFrame([b]), style.band):
+                ref_curve = curve(ref.assign(step=0), "return", style.band)
+                if one_seed(ref_curve, style.band):
                     lone.add(f"{reference} on {task}")
+                b = ref_curve.iloc[0]
                 ax.axhspan(b["lo"], b["hi"], color=style.color(reference), alpha=0.12, lw=0)
                 entries[f"learned {name} ({reference}): {label}"] = ax.axhline(b["mean"], color=style.color(reference),
                                                                              lw=1.5, ls=ls)

@@ -307,7 +307,7 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
 
 
 def test_a_seed_missing_on_one_side_leaves_the_paired_interval_centred_on_the_pairs():
-    """sac has seeds 0-2, the member 0-1 (differences -10, -20): the difference of means (-100 here)
+    """sac has seeds 0-2, the member 0-1 (differences -10, -20): the difference of means (-115 here)
     is not the paired interval's centre, and the figure draws the pairs' mean with it. A second task
     whose reference has not run yet has no difference to draw, and no row in the table."""
     from harness import report
