@@ -947,7 +947,9 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
     grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {rest}" if rest else "")
                       + f"\n(mean over seeds; band: {band_name(style.band)}{bandless_note(sorted(lone))})")
-    return grid.fig, pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    # Counts stay whole numbers in the CSV although the reference's rows have none.
+    return grid.fig, table.astype({c: "Int64" for c in ("n_pairs", "same_sign") if c in table})
 
 
 # ---------------------------------------------------------------- markdown

@@ -160,6 +160,8 @@ def test_one_report_over_two_folders_with_a_sensitivity_figure(two_folders, tmp_
     table = pd.read_csv(out / "tables" / "sensitivity_alpha.csv")
     swept = table[table["agent"] != "sac"]
     assert sorted(swept["alpha"].unique()) == [0.01, 0.1, 1.0] and set(swept["n_seeds"]) == {2}
+    counts = pd.read_csv(out / "tables" / "sensitivity_alpha.csv", dtype=str).dropna(subset="n_pairs")
+    assert len(counts) and counts["n_pairs"].str.isdigit().all() and counts["same_sign"].str.isdigit().all()
     assert set(table.loc[table["agent"] == "sac", "measure"]) == {
         "final evaluation", "mean of last 3", "final alpha, geometric mean over seeds"}
     runs = pd.read_csv(out / "tables" / "runs.csv")
