@@ -948,8 +948,12 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {rest}" if rest else "")
                       + f"\n(mean over seeds; band: {band_name(style.band)}{bandless_note(sorted(lone))})")
     table = pd.DataFrame(rows)
-    # Counts stay whole numbers in the CSV although the reference's rows have none.
-    return grid.fig, table.astype({c: "Int64" for c in ("n_pairs", "same_sign") if c in table})
+    if "paired_lo" in table:
+        # Counts stay whole numbers in the CSV although the reference's rows have none.
+        table = table.astype({"n_pairs": "Int64", "same_sign": "Int64"})
+        paired = table["n_pairs"].notna()
+        table.loc[paired, "reading"] = table[paired].apply(reading, axis=1)
+    return grid.fig, table
 
 
 # ---------------------------------------------------------------- markdown
@@ -1035,6 +1039,24 @@ POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootst
                 "other's). With 5 runs a side all above the other's, it reads about [0.64, 1] on one task.")
 
 
+def reading(r: pd.Series) -> str:
+    """What one member's row shows against the reference, by the α study's pre-registered rule
+    (reports/alpha-100k/README.md): a difference counts where the paired interval leaves out 0 and at
+    least four fifths of the pairs share its sign; where fewer agree, one seed apart may have fooled
+    the paired interval, and Welch's decides. A paired interval that holds 0 is a match, with its
+    half-width as the study's precision there, not a proof of equality."""
+    lo, hi = r["paired_lo"], r["paired_hi"]
+    if not np.isfinite(lo):
+        return "-"
+    if lo <= 0 <= hi:
+        return f"matches (half-width {(hi - lo) / 2:.1f})"
+    if 5 * r["same_sign"] >= 4 * r["n_pairs"]:
+        return f"{'higher' if lo > 0 else 'lower'} (paired)"
+    if r["diff_lo"] > 0 or r["diff_hi"] < 0:
+        return f"{'higher' if r['diff_lo'] > 0 else 'lower'} (Welch; the seeds disagree)"
+    return "not shown (the seeds disagree; Welch holds 0)"
+
+
 def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
     """Each member at its task's final evaluation against the learned counterpart, as a markdown table
     with both intervals of the difference and the count of comparisons it makes."""
@@ -1053,7 +1075,7 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
              f"{r[f'minus_{reference}']:+.1f}", interval(r.diff_lo, r.diff_hi),
              f"{r.paired_mean:+.1f} {interval(r.paired_lo, r.paired_hi)} ({int(r.n_pairs)}"
              + (f", r = {r.pair_correlation:.2f})" if np.isfinite(r.pair_correlation) else ")"),
-             f"{r.by_seed} ({int(r.same_sign)}/{int(r.n_pairs)})"]
+             f"{r.by_seed} ({int(r.same_sign)}/{int(r.n_pairs)})", r.reading]
             for _, r in rows.iterrows()]
     n = len(body)
     name = {"alpha": "α"}.get(key, key)
@@ -1068,12 +1090,17 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
             "others (coverage about 0.7 at one failure in five, simulated in `tests/test_stats.py`, against Welch's "
             "0.89): read its row's differences by seed before trusting it where one stands apart; beside them, how many "
             "seeds share the sign of the mean difference. "
+            + "Reading, by the rule the α study fixed before its results: a difference is shown where the paired "
+            "interval leaves out 0 and at least four fifths of the pairs share its sign, and where fewer do, only if "
+            "Welch's leaves out 0 too; \"matches\" means the paired interval holds 0, with its half-width beside it: "
+            "differences beyond the interval's ends are ruled out, smaller ones are not. "
             + (f"Decades from learned {name}: log₁₀ of the member's {name} over the geometric mean of learned "
                f"{name}'s final values on that task (−1: ten times smaller). " if decades else "") +
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
             f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
             md_table(["task", name, *([f"decades from learned {name}"] if decades else []), "step", "seeds", "mean",
-                      f"− {reference}", "Welch 95%", "paired: mean, 95% (pairs, r)", "by seed (same sign)"], body), ""]
+                      f"− {reference}", "Welch 95%", "paired: mean, 95% (pairs, r)", "by seed (same sign)", "reading"],
+                     body), ""]
 
 
 def pairs_section(pairs: pd.DataFrame) -> list[str]:

@@ -299,6 +299,9 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     text = "\n".join(report.sensitivity_rows(table, "alpha"))
     assert "| -20.0 [" in text and "| -10.0 -20.0 -30.0 (3/3) |" in text
     assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
+    # Three seeds that all agree are still too few to show a difference of 20 (t with 2 degrees of freedom).
+    reads = f"matches (half-width {half:.1f})"
+    assert f"| -10.0 -20.0 -30.0 (3/3) | {reads} |" in text and row["reading"] == reads
     assert "The table makes 1 comparison:" in text
     # The figure's lower row draws that difference with the paired interval, against a line at 0.
     below = next(ax for ax in fig.axes if ax.get_ylabel() == "fixed α − sac (return)")
@@ -306,6 +309,25 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     assert bar.lines[0].get_ydata().tolist() == [-20.0]
     (segment,) = bar.lines[2][0].get_segments()
     assert sorted(segment[:, 1]) == pytest.approx([-20 - half, -20 + half])
+
+
+@pytest.mark.parametrize("paired, welch, agree, pairs, expected", [
+    ((-30.0, -10.0), (-50.0, 10.0), 5, 5, "lower (paired)"),
+    ((10.0, 30.0), (-50.0, 60.0), 4, 5, "higher (paired)"),  # four of five is enough
+    ((-30.0, -10.0), (-50.0, -1.0), 3, 5, "lower (Welch; the seeds disagree)"),
+    ((-30.0, -10.0), (-50.0, 10.0), 3, 5, "not shown (the seeds disagree; Welch holds 0)"),
+    ((-30.0, -10.0), (-50.0, 10.0), 3, 4, "not shown (the seeds disagree; Welch holds 0)"),  # a seed missing
+    ((-10.0, 20.0), (-90.0, -5.0), 5, 5, "matches (half-width 15.0)"),  # the paired interval comes first
+    ((np.nan, np.nan), (-90.0, -5.0), 1, 1, "-"),
+])
+def test_each_row_is_read_by_the_alpha_studys_rule(paired, welch, agree, pairs, expected):
+    """reports/alpha-100k/README.md's plan: the paired interval decides where at least four fifths of
+    the pairs share its sign, Welch's where fewer do; a paired interval holding 0 is a match."""
+    from harness import report
+
+    row = pd.Series({"paired_lo": paired[0], "paired_hi": paired[1], "diff_lo": welch[0], "diff_hi": welch[1],
+                     "same_sign": agree, "n_pairs": pairs})
+    assert report.reading(row) == expected
 
 
 def test_a_seed_missing_on_one_side_leaves_the_paired_interval_centred_on_the_pairs():
