@@ -13,7 +13,7 @@ import re
 import textwrap
 import warnings
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from functools import cache
@@ -895,6 +895,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                             "pair_correlation": pairs["return"].corr(pairs["return_ref"]) if len(pairs) > 2 else np.nan,
                             "by_seed": " ".join(f"{d:+.1f}" for d in seed_diffs),
                             "same_sign": int((np.sign(seed_diffs) == mean_sign).sum()) if mean_sign else 0}
+                    row["reading"] = reading(row)
                 rows.append(row)
             if len(ref):
                 ref_curve = curve(ref.assign(step=0), "return", style.band)
@@ -948,12 +949,8 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {rest}" if rest else "")
                       + f"\n(mean over seeds; band: {band_name(style.band)}{bandless_note(sorted(lone))})")
     table = pd.DataFrame(rows)
-    if "paired_lo" in table:
-        # Counts stay whole numbers in the CSV although the reference's rows have none.
-        table = table.astype({"n_pairs": "Int64", "same_sign": "Int64"})
-        paired = table["n_pairs"].notna()
-        table.loc[paired, "reading"] = table[paired].apply(reading, axis=1)
-    return grid.fig, table
+    # Counts stay whole numbers in the CSV although the reference's rows have none.
+    return grid.fig, table.astype({c: "Int64" for c in ("n_pairs", "same_sign") if c in table})
 
 
 # ---------------------------------------------------------------- markdown
@@ -1039,7 +1036,7 @@ POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootst
                 "other's). With 5 runs a side all above the other's, it reads about [0.64, 1] on one task.")
 
 
-def reading(r: pd.Series) -> str:
+def reading(r: Mapping[str, float]) -> str:
     """What one member's row shows against the reference, by the α study's pre-registered rule
     (reports/alpha-100k/README.md): a difference counts where the paired interval leaves out 0 and at
     least four fifths of the pairs share its sign; where fewer agree, one seed apart may have fooled
