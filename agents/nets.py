@@ -145,9 +145,8 @@ def adam(params: Iterable[torch.Tensor], lr: float) -> torch.optim.Adam:
 
     The fused CPU kernel rounds an element differently in its vectorised loop than in its scalar
     tail, so a lane's weights would depend, in the last bit now and then, on where the lane sits
-    in the stacked tensor: on how many seeds share its group (with six action dimensions, a seed's
-    `sac` update alone and in a pair parted at update 43). The for-each steps round every element
-    alike.
+    in the stacked tensor: on how many seeds share its group. The for-each steps round every
+    element alike.
     """
     return torch.optim.Adam(params, lr=lr, foreach=True)
 

@@ -17,9 +17,8 @@ def native_bf16(device: str, cpuinfo: Path = CPUINFO) -> bool:
     """Whether `device` (cpu or cuda) multiplies bf16 matrices in hardware: AMX tiles on an x86
     CPU, tensor cores on a CUDA GPU of compute capability 8.0 (Ampere) or later.
 
-    bf16 pays only there: on this project's AMX CPU a 5-seed SAC group trains about 1.5× faster
-    in bf16; without such units bf16 is emulated, slower than fp32 and with other numerics for
-    nothing. AVX-512 bf16 alone converts and dots vectors, it is no matrix unit.
+    bf16 pays only there (docs/performance.md measures it); without such units bf16 is emulated,
+    slower than fp32 and with other numerics for nothing. AVX-512 bf16 alone converts and dots vectors, it is no matrix unit.
     """
     if device == "cuda":
         return torch.cuda.get_device_capability()[0] >= 8
