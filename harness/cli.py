@@ -1,4 +1,4 @@
-"""The `harness` command line: run, list, status, record, report, export and bench."""
+"""The `harness` command line: run, list, status, record, report, seeds, export and bench."""
 
 import os
 import sys
@@ -288,6 +288,23 @@ def report(
     path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps, ylim=ylim,
                         agents=names)
     console.print(f"report in {path}")
+
+
+@app.command()
+def seeds(
+    directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. reports/dmc5-100k")],
+    a: Annotated[str, typer.Option("--a", help="agent A, e.g. sac")],
+    b: Annotated[str, typer.Option("--b", help="agent B, e.g. td3")],
+    task: Annotated[str | None, typer.Option(help="one task (default: every task both have)")] = None,
+    delta: Annotated[float | None, typer.Option(help="the difference of mean returns to detect "
+                                                     "(default: the one observed)")] = None,
+) -> None:
+    """How many seeds A against B needs: each mean's 95% CI half-width at 3, 5, 10 and 20 seeds, and the
+    seeds per arm for 80% power with Welch's test, with a bootstrap interval."""
+    from harness.seedcount import compare
+
+    for line in compare(directory, a, b, task, delta):
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
 @app.command()
