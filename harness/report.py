@@ -1335,6 +1335,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                  reps: int = 2000, ylim: str = "task", agents: list[str] | None = None) -> Path:
     """Read one or more results folders and write report.md, figures/ and tables/ under `out`
     (only `agents`' runs, where given)."""
+    from harness import seedcount  # built on this module's scores, so imported once this one is loaded
+
     if band not in BANDS:
         raise UserError(f"--band must be one of {', '.join(BANDS)}, got {band!r}")
     if ylim not in YLIMS:
@@ -1386,6 +1388,9 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                "our mean at that step.", ""]
         md += performance_section(perf, protocol)
         md += aggregates_section(agg, poi, reps) + pairs_section(by_task)
+        seed_lines, seed_tables = seedcount.report_section(scores, pairs, seed, reps)
+        md += seed_lines
+        written |= seed_tables
         efficiency = save(sample_efficiency_figure(scores, seed, reps, style), figures, "sample_efficiency")
         profile = save(profile_figure(at_final(scores), seed, reps, style), figures, "performance_profile")
         md += ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",

@@ -99,6 +99,27 @@ def test_final_table_matches_hand_computed_values(made):
     assert set(perf["budget"]) == {"final", "100k"}
 
 
+def test_the_report_says_how_many_seeds_each_pair_needs(made):
+    from harness import seedcount
+
+    out, path = made
+    needs = pd.read_csv(out / "tables" / "seeds_needed.csv")
+    assert "### How many seeds" in path.read_text()
+    assert sorted(needs["task"]) == ["cartpole-swingup", "reacher-easy"]
+    offsets = np.array(OFFSET)
+    for r in needs.itertuples():
+        # sac's four seeds against td3's three at 500k (td3's fourth is pending or stopped at 300k).
+        sac = BASE["sac", r.task] + 500 + offsets + 0.5
+        td3 = BASE["td3", r.task] + 500 + offsets[:3] + 0.5
+        assert (r.agent, r.other, r.step, r.n_agent, r.n_other) == ("sac", "td3", 500_000, 4, 3)
+        assert r.mean_diff == pytest.approx(sac.mean() - td3.mean())
+        assert r.seeds_needed == seedcount.seeds_needed(r.mean_diff, np.std(sac, ddof=1), np.std(td3, ddof=1))
+        assert r.needed_low <= r.needed_high
+    widths = pd.read_csv(out / "tables" / "seed_half_widths.csv").set_index(["agent", "task"])
+    assert widths.at[("sac", "cartpole-swingup"), "half_width_5"] == pytest.approx(
+        seedcount.half_width(np.std(offsets, ddof=1), 5))
+
+
 def test_published_numbers_sit_beside_ours_at_the_same_step(made):
     out, _ = made
     perf = pd.read_csv(out / "tables" / "performance.csv", keep_default_na=False)
