@@ -1,4 +1,4 @@
-"""The `harness` command line: run, list, status, record, report, export and bench."""
+"""The `harness` command line: run, list, status, record, report, export, evaluate and bench."""
 
 import os
 import sys
@@ -295,14 +295,59 @@ def export(
     directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/dmc5")],
     dest: Annotated[Path, typer.Argument(help="where to copy them, e.g. reports/dmc5-100k")],
 ) -> None:
-    """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit);
-    checkpoints, policies and recordings stay behind. Safe to repeat as more runs finish."""
+    """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit), with
+    each run's final policy as its actor's weights (policy/step_<N>.safetensors); checkpoints, the
+    runs' own policy files and recordings stay behind. Safe to repeat as more runs finish."""
+    from harness import policy
+
     if dest.resolve() == directory.resolve():
         raise UserError(f"{dest} is the results folder itself; give another folder")
     copied, left = store.export_done(directory, dest, lambda run: runstate.state(run) == "done")
-    size = sum(f.stat().st_size for run in copied for f in run.iterdir()) / 1e6
-    console.print(f"copied {len(copied)} done runs ({size:.1f} MB) to {dest}; left out {len(left)} not done",
-                  soft_wrap=True)
+    policies = [p for p in (policy.export(directory / run.relative_to(dest), run) for run in copied) if p]
+    size = sum(f.stat().st_size for run in copied for f in run.rglob("*") if f.is_file()) / 1e6
+    console.print(f"copied {len(copied)} done runs ({size:.1f} MB) with {len(policies)} final policies to {dest}; "
+                  f"left out {len(left)} not done", soft_wrap=True)
+
+
+@app.command()
+def evaluate(
+    directory: Annotated[Path, typer.Argument(help="a results or exported report folder, e.g. reports/dmc5-500k")],
+    episodes: Annotated[int | None, typer.Option(help="episodes per policy (default: each run's eval_episodes, "
+                                                      "which replays its final evaluation)")] = None,
+    agents: Annotated[str | None, typer.Option(help="comma-separated agents (default: all with a policy)")] = None,
+    tasks: Annotated[str | None, typer.Option(help="comma-separated tasks (default: all)")] = None,
+    seeds: Annotated[str | None, typer.Option(help="comma-separated seeds, e.g. 0,3 (default: all)")] = None,
+    out: Annotated[Path | None, typer.Option(help="the .parquet file (default: DIRECTORY/evaluate.parquet)")] = None,
+) -> None:
+    """Play saved policies' deterministic action again, without training, from the initial states of
+    their run's final evaluation on: one parquet row per episode."""
+    from harness import evaluate as ev
+
+    if episodes is not None and episodes <= 0:
+        raise UserError(f"--episodes must be positive, got {episodes}")
+    target = out if out is not None else directory / "evaluate.parquet"
+    if target.suffix != ".parquet":
+        raise UserError(f"--out must name a .parquet file, got {target}")
+    names = {flag: None if given is None else [n.strip() for n in given.split(",") if n.strip()]
+             for flag, given in (("agents", agents), ("tasks", tasks), ("seeds", seeds))}
+    for flag, listed in names.items():
+        if listed == []:
+            raise UserError(f"--{flag} names nothing; give a comma-separated list")
+    try:
+        seed_ids = None if names["seeds"] is None else [int(s) for s in names["seeds"]]
+    except ValueError:
+        raise UserError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    rows, without = ev.evaluate_folder(directory, episodes, names["agents"], names["tasks"], seed_ids)
+    store.write_rows(target, rows, store.POLICY_EVAL_SCHEMA)
+    table = Table("agent", "task", "seed", "step", "episodes", "mean return", "the run's own episodes")
+    for r in ev.summary(rows):
+        same = "-" if not r["compared"] else (f"{r['compared']} identical" if r["gap"] == 0
+                                               else f"{r['compared']} differ by up to {r['gap']:.3g}")
+        table.add_row(r["agent"], r["task"], str(r["seed"]), f"{r['step']:,}", str(r["episodes"]),
+                      f"{r['mean']:.1f}", same)
+    console.print(table)
+    console.print(f"wrote {target} ({len(rows)} episodes)" + (f"; {without} runs without a saved policy left out"
+                                                            if without else ""), soft_wrap=True)
 
 
 @app.command()

@@ -114,6 +114,13 @@ def evaluate(agent: Agent, envs: list[Env], episodes: int, gamma: float, cast, c
     return out
 
 
+def evaluations_before(cfg: dict, step: int) -> int:
+    """How many evaluations a run of `cfg` made before the one at `step`: `evaluate_if_due`'s, at
+    each multiple of `eval_every` (one of `action_repeat`, which the config checks) below `steps`,
+    then one at the end."""
+    return len(range(0, min(step, cfg["steps"]), cfg["eval_every"]))
+
+
 def soft_return(rewards: np.ndarray, log_probs: np.ndarray, alpha: float, gamma: float) -> float:
     """What a soft critic's Q(s0, a0) estimates, measured on one episode of its policy:
     sum_t gamma^t r_t - alpha * sum_{t>=1} gamma^t log pi(a_t|s_t).

@@ -1,15 +1,18 @@
 """Saved policies: one seed's weights out of its run group's agent, as the agent gives them.
 
-A run keeps `policy/step_<N>.pt` files (checkpoint format: checksummed, weights only) that load
-into a single-seed agent of the run's configuration, for recordings and later inspection.
+A run keeps `policy/step_<N>.pt` files (checkpoint format: checksummed, weights only, actor and
+critic); an export keeps the final one's actor as `policy/step_<N>.safetensors`
+(harness/policyfile.py). Either loads into a single-seed agent of the run's configuration, for
+recordings, evaluations and later inspection.
 """
 
+import warnings
 from pathlib import Path
 
 import torch
 
 from agents.protocol import Agent
-from harness import checkpoint, config, registry, seeding, store
+from harness import checkpoint, config, policyfile, registry, seeding, store
 from harness.env import Env
 from harness.errors import UserError
 
@@ -27,8 +30,10 @@ def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent
     step = saved[-1] if step is None else step
     if step not in saved:
         raise UserError(f"no policy saved at step {step} in {run}; saved steps: {', '.join(map(str, saved))}")
-    state = checkpoint.read_file(store.policy_path(run, step))
-    if state is None:
+    path = store.policy_file(run, step)
+    exported = path.suffix == policyfile.SUFFIX
+    state = None if exported else checkpoint.read_file(path)
+    if not exported and state is None:
         raise UserError(f"policy file for step {step} in {run} is unreadable")
     where = str(run / "config.json")
     base = str(meta.get("base_agent", meta.get("agent")))  # a suite's variant is its base agent, configured
@@ -38,7 +43,40 @@ def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent
         seeds = [meta["seed"]]  # unused generators: the weights are loaded, the policy acts deterministically
         agent = registry.lookup(base).cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
                                           torch.device(device))
+        if exported:  # the actor only: the critic keeps the fresh agent's initial weights
+            state = policyfile.read(path, meta, step, env.obs_dim, env.act_dim, agent.policy_state(0))
         agent.load_policy_state(state)
     except (KeyError, TypeError, RuntimeError) as e:
-        raise UserError(f"{store.policy_path(run, step)} does not fit {where}: {e}".splitlines()[0]) from None
+        raise UserError(f"{path} does not fit {where}: {e}".splitlines()[0]) from None
     return agent, step
+
+
+def critic_saved(run: Path, step: int) -> bool:
+    """Whether the policy `run` saved at `step` holds its critic (a run's own file) or the actor only
+    (an export's): without it the agent's Q values, and series that read them, mean nothing."""
+    return store.policy_file(run, step).suffix != policyfile.SUFFIX
+
+
+def export(run: Path, target: Path) -> Path | None:
+    """Write `run`'s final policy into `target`, its exported copy, as the actor only (harness/policyfile.py),
+    in place of any other step's; None where the run saved none, or (with a warning) where it cannot be read."""
+    if not store.policy_steps(run):
+        return None
+    try:
+        agent, step = load(run)
+    except UserError as e:
+        warnings.warn(f"{e}; its policy is left out of the export", stacklevel=2)
+        return None
+    actor = agent.policy_state(0).get("actor")
+    if actor is None:
+        warnings.warn(f"{run}: its agent's policy_state has no 'actor'; its policy is left out of the export",
+                      stacklevel=2)
+        return None
+    meta = store.read_config(run)
+    env = Env(meta["task"], 0, meta["config"]["episode_steps"], meta["config"]["action_repeat"])
+    path = store.policy_path(target, step, policyfile.SUFFIX)
+    policyfile.write(path, actor, meta, step, env.obs_dim, env.act_dim)
+    for stale in (target / "policy").glob(f"step_*{policyfile.SUFFIX}"):
+        if stale != path:
+            stale.unlink()
+    return path

@@ -274,9 +274,10 @@ class Capture:
 
 
 def play(agent: Agent, env: Env, name: str, episodes: int, stride: int, camera: bool, lane: int = 0,
-         lanes: int = 1) -> Rollout:
+         lanes: int = 1, critic: bool = True) -> Rollout:
     """Run `episodes` evaluation episodes of lane `lane` (every one of the agent's `lanes` seeds sees
-    the observation; only lane `lane` acts), keeping everything a recording shows."""
+    the observation; only lane `lane` acts), keeping everything a recording shows: Q and the agent's
+    own series only where the agent holds its trained `critic`."""
     capture = Capture(env, name, stride, camera)
     for _ in range(episodes):
         obs = env.reset()
@@ -284,7 +285,7 @@ def play(agent: Agent, env: Env, name: str, episodes: int, stride: int, camera: 
         while True:
             o = torch.as_tensor(obs, device=agent.device).repeat(lanes, 1)
             action = agent.act(o, explore=False)
-            series = explain(agent, o, action)
+            series = explain(agent, o, action) if critic else {}
             action = action[lane].float().cpu().numpy()
             capture.act(action, {name: values[lane] for name, values in series.items()})
             st = env.step(action)
@@ -370,7 +371,8 @@ def camera_available(env: Env) -> bool:
     return error is None
 
 
-Player = tuple[Agent, Env, contextlib.AbstractContextManager]  # an agent, its env, its arithmetic
+# An agent, its env, its arithmetic, and whether it holds its trained critic (an exported policy does not).
+Player = tuple[Agent, Env, contextlib.AbstractContextManager, bool]
 
 
 def record_rollouts(players: dict[str, Player], path: Path, application_id: str, recording_id: str,
@@ -382,15 +384,16 @@ def record_rollouts(players: dict[str, Player], path: Path, application_id: str,
     every env the same seed to compare agents from the same initial states.
     """
     began = time.perf_counter()
-    envs = [env for _, env, _ in players.values()]
+    envs = [env for _, env, _, _ in players.values()]
     camera = camera_available(envs[0])
     stride = max(env.episode_steps for env in envs) + 1
     rollouts = []
-    for name, (agent, env, cast) in players.items():
+    for name, (agent, env, cast, critic) in players.items():
         with cast:
-            rollout = play(agent, env, name, episodes, stride, camera, lane, lanes)
+            rollout = play(agent, env, name, episodes, stride, camera, lane, lanes, critic)
         rollout.about = (f"{episodes} fresh evaluation episode(s) of a saved policy ({recording_id}), played "
-                         "for this recording: they are not episodes the run scored in evals.parquet.")
+                         "for this recording: they are not episodes the run scored in evals.parquet."
+                         + ("" if critic else " Its policy file holds the actor only: no Q or agent series."))
         rollouts.append((rollout, env))
     write(path, rollouts, application_id, recording_id, camera)
     return Summary(path, sum(len(r.rewards) for r, _ in rollouts), sum(len(r.frames) for r, _ in rollouts),
@@ -400,7 +403,7 @@ def record_rollouts(players: dict[str, Player], path: Path, application_id: str,
 def record_rollout(agent: Agent, env: Env, path: Path, application_id: str, recording_id: str, episodes: int = 1,
                    name: str = "agent", lane: int = 0, lanes: int = 1) -> Summary:
     """Record fresh evaluation episodes of lane `lane` of an agent of `lanes` seeds in `env`, under prefix `name`."""
-    return record_rollouts({name: (agent, env, contextlib.nullcontext())}, path, application_id, recording_id,
+    return record_rollouts({name: (agent, env, contextlib.nullcontext(), True)}, path, application_id, recording_id,
                            episodes, lane, lanes)
 
 
@@ -415,8 +418,8 @@ def parse_step(step: str) -> int | None:
 
 
 def load_player(run: Path, step: int | None) -> tuple[Player, dict, int]:
-    """A run's saved policy, an env of the seed's own recording stream and the run's arithmetic,
-    with its config and step.
+    """A run's saved policy, an env of the seed's own recording stream, the run's arithmetic and
+    whether the policy holds its critic, with its config and step.
 
     The episodes it plays are new ones, not those the run scored (the file says so).
     """
@@ -426,7 +429,7 @@ def load_player(run: Path, step: int | None) -> tuple[Player, dict, int]:
     env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
     # Runs from before precision was a key trained in fp32.
     cast = precision.autocast({"precision": cfg.get("precision", "fp32")}, agent.device)
-    return (agent, env, cast), meta, step
+    return (agent, env, cast, policy.critic_saved(run, step)), meta, step
 
 
 def record_run(run: Path, step: int | None = None, out: Path | None = None, episodes: int = 1) -> Summary:

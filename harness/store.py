@@ -3,6 +3,7 @@
     <root>/<suite>/runs/agent=<a>/task=<t>/seed=<s>/
         config.json  evals.parquet  train.parquet  values.parquet  status.json
         policy/step_<N>.pt  rollouts/step_<N>.rrd
+        policy/step_<N>.safetensors   (in an export, in place of the .pt: harness/policyfile.py)
     <root>/<suite>/rollouts/compare_<t>_seed=<s>_step_<N or latest>.rrd
     <root>/<suite>/checkpoints/<agent>_<task>_seeds=<s,...>/
     <root>/<suite>/logs/<agent>_<task>.log
@@ -64,6 +65,15 @@ TRAIN_SCHEMA = pa.schema(KEYS + [
     ("steps_per_s", pa.float64()),
     ("wall_time_s", pa.float64()),
 ])
+# `harness evaluate`: episodes of saved policies played again, after training.
+POLICY_EVAL_SCHEMA = pa.schema(KEYS + [
+    ("step", pa.int64()),                 # the step the policy was saved at
+    ("episode", pa.int64()),
+    ("return", pa.float64()),
+    ("discounted_return", pa.float64()),
+    ("q_initial", pa.float64()),          # null where the policy file holds no critic (an export's)
+    ("scored_return", pa.float64()),      # the run's own evals.parquet return of this episode, where it played it
+])
 PACKAGES = ("torch", "dm-control", "mujoco", "numpy", "pandas", "pyarrow", "rerun-sdk")
 
 
@@ -76,13 +86,24 @@ def run_in(directory: Path, agent: str, task: str, seed: int) -> Path:
     return Path(directory) / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
 
 
-def policy_path(run: Path, step: int) -> Path:
-    return Path(run) / "policy" / f"step_{step}.pt"
+# A run's own policy file (actor and critic, harness/checkpoint.py), then an export's (the actor only).
+POLICY_SUFFIXES = (".pt", ".safetensors")
+
+
+def policy_path(run: Path, step: int, suffix: str = ".pt") -> Path:
+    return Path(run) / "policy" / f"step_{step}{suffix}"
 
 
 def policy_steps(run: Path) -> list[int]:
-    """Steps at which `run` saved a policy, ascending."""
-    return sorted(int(p.stem.removeprefix("step_")) for p in (Path(run) / "policy").glob("step_*.pt"))
+    """Steps at which `run` saved a policy, of either kind, ascending."""
+    found = (re.fullmatch(r"step_(0|[1-9][0-9]*)", p.stem) for p in (Path(run) / "policy").glob("step_*")
+             if p.suffix in POLICY_SUFFIXES)
+    return sorted({int(m[1]) for m in found if m})
+
+
+def policy_file(run: Path, step: int) -> Path | None:
+    """The policy file `run` saved at `step`, its own before an export's, or None."""
+    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).is_file()), None)
 
 
 def rollout_path(run: Path, step: int) -> Path:
@@ -269,7 +290,8 @@ SCHEMAS = {"evals": EVAL_SCHEMA, "train": TRAIN_SCHEMA, "values": VALUE_SCHEMA}
 
 def export_done(root: Path, dest: Path, done: Callable[[Path], bool]) -> tuple[list[Path], list[Path]]:
     """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
-    policies and recordings behind: what a results commit needs. Returns (copied, not done) runs;
+    policy files and recordings behind: what a results commit needs (`policy.export` adds each
+    run's final actor, converted). Returns (copied, not done) runs;
     a done run missing one of the files is left out with a warning naming it. `done(run)` says
     whether a run is done: runstate's to decide, and runstate imports this module."""
     if Path(dest).exists() and not Path(dest).is_dir():

@@ -85,7 +85,7 @@ def test_status_in_a_narrow_terminal_keeps_every_name_whole(tmp_path, monkeypatc
     assert all(agent in cells for agent in agents), cells
 
 
-def test_export_copies_done_runs_results_only(tiny_run, tmp_path, monkeypatch, capsys):
+def test_export_copies_done_runs_results_and_final_policies(tiny_run, tmp_path, monkeypatch, capsys):
     out, _ = tiny_run
     suite_dir = tmp_path / "smoke"
     shutil.copytree(out / "smoke", suite_dir)
@@ -95,9 +95,10 @@ def test_export_copies_done_runs_results_only(tiny_run, tmp_path, monkeypatch, c
 
     assert cli_main(monkeypatch, "export", str(suite_dir), str(dest)) == 0
     printed = capsys.readouterr().out
-    assert "copied 3 done runs" in printed and "left out 1 not done" in printed
+    assert "copied 3 done runs" in printed and "with 3 final policies" in printed
+    assert "left out 1 not done" in printed
     copied = sorted(p.relative_to(dest) for p in dest.rglob("*") if p.is_file())
-    files = set(store.RESULT_FILES + store.LATER_FILES)
+    files = {*store.RESULT_FILES, *store.LATER_FILES, "step_400.safetensors"}  # the final policy's actor
     assert len(copied) == 3 * len(files) and {p.name for p in copied} == files
     assert not (dest / unfinished.relative_to(suite_dir)).exists()
     run = store.run_dir(tmp_path, "smoke", "td3", "cartpole-swingup", 0)

@@ -337,7 +337,7 @@ def test_a_saved_bf16_policy_plays_in_bf16_as_it_was_evaluated(tmp_path):
                 "batch_size": 16, "hidden": 16, "precision": "bf16", "record": False}
     cfg = suite.load("smoke").config("sac", "cartpole-swingup", settings)
     train_group(GroupSpec("smoke", "sac", "cartpole-swingup", [0], cfg, tmp_path), lambda p: None)
-    (agent, _, cast), _, _ = record.load_player(tmp_path / "smoke" / "runs" / "agent=sac" / "task=cartpole-swingup"
+    (agent, _, cast, _), _, _ = record.load_player(tmp_path / "smoke" / "runs" / "agent=sac" / "task=cartpole-swingup"
                                                 / "seed=0", None)
 
     def actions(context) -> np.ndarray:
