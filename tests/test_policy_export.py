@@ -59,9 +59,9 @@ def test_export_writes_each_runs_final_actor_only_with_its_run_in_the_metadata(e
         with safe_open(copy / "policy" / f"step_{FINAL}.safetensors", framework="pt") as f:
             meta, tensors = f.metadata(), {name: f.get_tensor(name) for name in f.keys()}
         config = store.read_config(run)
-        assert {k: meta[k] for k in ("agent", "task", "seed", "step", "config_hash", "obs_dim", "act_dim", "hidden")} \
-            == {"agent": agent, "task": TASK, "seed": str(seed), "step": str(FINAL), "config_hash": config["config_hash"],
-                "obs_dim": "5", "act_dim": "1", "hidden": "64"}
+        wanted = {"agent": agent, "task": TASK, "seed": str(seed), "step": str(FINAL), "obs_dim": "5", "act_dim": "1",
+                  "hidden": "64", "config_hash": config["config_hash"]}
+        assert {k: meta[k] for k in wanted} == wanted
         assert meta["sha256"] == policyfile.digest(tensors)
         actor = checkpoint.read_file(store.policy_path(run, FINAL))["actor"]
         assert tensors.keys() == actor.keys() and all(torch.equal(tensors[k], actor[k]) for k in actor)
@@ -83,6 +83,21 @@ def test_export_reads_policy_files_as_f43e59b_wrote_them(tiny_run, tmp_path, mon
     assert cli_main(monkeypatch, "export", str(root), str(tmp_path / "dest")) == 0
     with safe_open(store.policy_path(run_of(tmp_path / "dest", "sac", 1), FINAL, ".safetensors"), "pt") as f:
         assert all(torch.equal(f.get_tensor(k), actor[k]) for k in actor) and set(f.keys()) == set(actor)
+
+
+def test_a_policy_that_cannot_be_read_is_left_out_of_the_export_with_a_warning(tiny_run, tmp_path, monkeypatch,
+                                                                              capsys):
+    out, _ = tiny_run
+    root = tmp_path / "smoke"
+    for seed in (0, 1):
+        shutil.copytree(run_of(out / "smoke", "td3", seed), run_of(root, "td3", seed))
+    store.policy_path(run_of(root, "td3", 1), FINAL).write_bytes(b"0" * 64 + b"not a torch payload")
+    assert cli_main(monkeypatch, "export", str(root), str(tmp_path / "dest")) == 0
+    printed = capsys.readouterr()
+    assert "copied 2 done runs" in printed.out and "with 1 final policies" in printed.out
+    assert "td3/task=cartpole-swingup/seed=1 is unreadable; its policy is left out of the export" in printed.err
+    assert store.policy_steps(run_of(tmp_path / "dest", "td3", 0)) == [FINAL]
+    assert store.policy_steps(run_of(tmp_path / "dest", "td3", 1)) == []
 
 
 def test_exporting_again_keeps_the_final_policy_only(exported, tmp_path, monkeypatch):
