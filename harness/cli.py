@@ -65,6 +65,15 @@ def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> 
     return names
 
 
+def import_from_working_dir() -> None:
+    """Let a `module:Class` the user names find its module in the working directory, as `python -m`
+    would; appended, so that it never shadows an installed package. Only for names the user gives
+    (`run`'s suite and --agents, `record --agent-code`, `list --params`): report, status and export
+    import no agent code, and nothing a results folder names is ever imported."""
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
+
+
 def check_ray(address: str | None, device: str, cpus: float, gpus: float) -> None:
     """Ray is an optional extra, and it hides the GPUs from a task that asks for none."""
     import importlib.util
@@ -112,6 +121,7 @@ def run(
     if not out.strip():  # Path("") would be the working directory
         raise UserError("--out is empty; give a results folder, e.g. --out results")
     root = Path(out)
+    import_from_working_dir()  # every agent a run trains is named by the user: its suite file or --agents
     s = suites.load(suite)
     seed_ids = parse_seeds(seeds, seed_list, s.seeds)
     if agents is not None:
@@ -186,6 +196,8 @@ def list_(
     from harness.paramdocs import show
 
     if params is not None:
+        if ":" in params:
+            import_from_working_dir()
         table = Table("key", "default", "range", "meaning", "source")
         own_first = sorted(config.params(params).items(), key=lambda item: item[0] in config.LOOP_PARAMS)
         for key, p in own_first:
@@ -241,9 +253,14 @@ def record(
     out: Annotated[Path | None, typer.Option(help="the .rrd file (default: <run>/rollouts/step_<N>.rrd)")] = None,
     compare: Annotated[bool, typer.Option(help="every agent with a saved policy for the task and seed, "
                                                "side by side from the same initial states")] = False,
+    agent_code: Annotated[list[str], typer.Option(help="an outside agent a run names (module:Class, or a name an "
+                                                      "installed package registers) whose code to import: "
+                                                      "only ever the code you name here; repeatable")] = [],
 ) -> None:
     """Record evaluation episodes of a saved policy as a Rerun .rrd file (open it with `rerun FILE`)."""
+    from agents import AGENTS
     from harness import record as rec
+    from harness import registry
 
     if episodes <= 0:
         raise UserError(f"--episodes must be positive, got {episodes}")
@@ -251,14 +268,22 @@ def record(
         raise UserError(f"--out must name a .rrd file, got {out}")
     store.run_dirs(directory)
     n = rec.parse_step(step)
+    code = {}
+    for name in agent_code:
+        if name in AGENTS:
+            raise UserError(f"--agent-code {name}: a built-in agent needs no --agent-code")
+        if ":" in name:
+            import_from_working_dir()
+        print(f"harness: importing user code for agent {name} (--agent-code)", file=sys.stderr)
+        code[name] = registry.lookup(name)
     if compare:
         if agent is not None:
             raise UserError("give --agent or --compare, not both")
-        summary = rec.record_compare(directory, task, seed, n, out, episodes)
+        summary = rec.record_compare(directory, task, seed, n, out, episodes, code)
     else:
         if agent is None:
             raise UserError("give --agent A, or --compare for every agent of the task")
-        summary = rec.record_run(rec.find_run(directory, agent, task, seed), n, out, episodes)
+        summary = rec.record_run(rec.find_run(directory, agent, task, seed), n, out, episodes, code)
     size = summary.path.stat().st_size / 1e6
     console.print(f"wrote {summary.path} ({size:.1f} MB: {summary.steps} steps, {summary.frames} camera frames, "
                   f"{summary.seconds:.1f} s)", soft_wrap=True)
@@ -359,10 +384,6 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 
 def main() -> None:
     warnings.showwarning = one_line_warning
-    # `--agents my_agent:MySAC` finds my_agent.py in the working directory, as `python -m` would;
-    # appended, so that it never shadows an installed package.
-    if os.getcwd() not in sys.path:
-        sys.path.append(os.getcwd())
     try:
         app()
     except UserError as e:

@@ -8,6 +8,7 @@ import hashlib
 import json
 import tomllib
 
+from agents import AgentSpec
 from agents.params import SAC_TABLE_1, Param
 from harness import registry, seeding
 from harness.errors import UserError, unknown
@@ -44,17 +45,14 @@ LOOP_PARAMS = {
 }
 
 
-def params(agent: str) -> dict[str, Param]:
-    """Every key of an agent's runs, with its default and bounds."""
-    own = registry.lookup(agent).params
+def params(agent: str, spec: AgentSpec | None = None) -> dict[str, Param]:
+    """Every key of an agent's runs, with its default and bounds. `spec`: the agent's, where the
+    caller has it (a run's agent, which the name in its folder must not choose)."""
+    own = (spec or registry.lookup(agent)).params
     clash = sorted(set(own) & set(LOOP_PARAMS))
     if clash:
         raise UserError(f"agent {agent!r}: its PARAMS redefine the loop's {', '.join(clash)}")
     return {**LOOP_PARAMS, **own}
-
-
-def defaults(agent: str) -> dict:
-    return {key: p.default for key, p in params(agent).items()}
 
 
 def parse_value(text: str) -> object:
@@ -86,15 +84,16 @@ def coerce(key: str, value: object, param: Param, where: str) -> object:
     return value
 
 
-def resolve(agent: str, layers: list[tuple[str, dict]]) -> dict:
-    """Apply override layers (lowest precedence first) to the agent's defaults, checking each key."""
-    spec = params(agent)
-    cfg = defaults(agent)
+def resolve(agent: str, layers: list[tuple[str, dict]], spec: AgentSpec | None = None) -> dict:
+    """Apply override layers (lowest precedence first) to the agent's defaults, checking each key;
+    `spec` as for `params`."""
+    keys = params(agent, spec)
+    cfg = {key: p.default for key, p in keys.items()}
     for where, layer in layers:
         for key, value in layer.items():
             if key not in cfg:
                 raise unknown(f"key for agent {agent} in {where}:", key, sorted(cfg))
-            cfg[key] = coerce(key, value, spec[key], where)
+            cfg[key] = coerce(key, value, keys[key], where)
     for key in ("episode_steps", "eval_every", "steps"):
         if cfg[key] % cfg["action_repeat"]:
             raise UserError(f"{key} ({cfg[key]}) must be a multiple of action_repeat ({cfg['action_repeat']})")

@@ -309,6 +309,8 @@ class RunGroup:
                 "suite": spec.suite, "agent": spec.agent, "base_agent": spec.base or spec.agent,
                 "overrides": spec.overrides, "task": spec.task, "seed": seed,
                 "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
+                # What a report needs of the agent and the task, so that it needs neither's code.
+                "soft_critic": bool(spec.agent_spec.cls.soft_value), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
                 "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
                 "protocol": {
                     "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import torch
 
+from agents import AGENTS, AgentSpec
 from agents.protocol import Agent
-from harness import checkpoint, config, registry, seeding, store
+from harness import checkpoint, config, seeding, store
 from harness.env import Env
 from harness.errors import UserError
 
@@ -18,8 +19,23 @@ def save(path: Path, agent: Agent, lane: int) -> None:
     checkpoint.write_file(path, agent.policy_state(lane))
 
 
-def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent, int]:
-    """A single-seed agent holding the policy a run saved at `step` (default: the latest)."""
+def agent_of(run: Path, name: str, code: dict[str, AgentSpec]) -> AgentSpec:
+    """The agent a run names: a built-in one, or one of `code`, the outside agents the user named
+    (by the run's name, or by another that resolves to the class of that name). A run's config.json
+    never chooses code to import: results folders come from elsewhere."""
+    if name in AGENTS:
+        return AGENTS[name]
+    for given, spec in code.items():
+        if name in (given, f"{spec.cls.__module__}:{spec.cls.__qualname__}"):
+            return spec
+    raise UserError(f"{run} is a run of agent {name!r}, which is not built in, and the harness imports no code a "
+                    f"results folder names; if you trust that code, allow it with --agent-code {name}")
+
+
+def load(run: Path, step: int | None = None, device: str = "cpu",
+         code: dict[str, AgentSpec] | None = None) -> tuple[Agent, int]:
+    """A single-seed agent holding the policy a run saved at `step` (default: the latest); an
+    outside agent's class must be among `code` (see `agent_of`)."""
     meta = store.read_config(run)
     saved = store.policy_steps(run)
     if meta is None or not saved:
@@ -32,12 +48,12 @@ def load(run: Path, step: int | None = None, device: str = "cpu") -> tuple[Agent
         raise UserError(f"policy file for step {step} in {run} is unreadable")
     where = str(run / "config.json")
     base = str(meta.get("base_agent", meta.get("agent")))  # a suite's variant is its base agent, configured
-    cfg = config.resolve(base, [(where, meta["config"])])  # every key and bound checked
+    spec = agent_of(run, base, code or {})
+    cfg = config.resolve(base, [(where, meta["config"])], spec)  # every key and bound checked
     try:
         env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
         seeds = [meta["seed"]]  # unused generators: the weights are loaded, the policy acts deterministically
-        agent = registry.lookup(base).cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg,
-                                          torch.device(device))
+        agent = spec.cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg, torch.device(device))
         agent.load_policy_state(state)
     except (KeyError, TypeError, RuntimeError) as e:
         raise UserError(f"{store.policy_path(run, step)} does not fit {where}: {e}".splitlines()[0]) from None

@@ -30,6 +30,7 @@ import rerun.blueprint as rrb
 import torch
 from PIL import Image
 
+from agents import AgentSpec
 from agents.protocol import Agent
 from harness import policy, precision, seeding, store
 from harness.env import Env, split_task
@@ -414,13 +415,13 @@ def parse_step(step: str) -> int | None:
         raise UserError(f"--step must be 'latest' or a step number, got {step!r}") from None
 
 
-def load_player(run: Path, step: int | None) -> tuple[Player, dict, int]:
+def load_player(run: Path, step: int | None, code: dict[str, AgentSpec]) -> tuple[Player, dict, int]:
     """A run's saved policy, an env of the seed's own recording stream and the run's arithmetic,
-    with its config and step.
+    with its config and step; an outside agent's class from `code` (`policy.agent_of`).
 
     The episodes it plays are new ones, not those the run scored (the file says so).
     """
-    agent, step = policy.load(run, step)
+    agent, step = policy.load(run, step, code=code)
     meta = store.read_config(run)
     cfg = meta["config"]
     env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
@@ -429,9 +430,11 @@ def load_player(run: Path, step: int | None) -> tuple[Player, dict, int]:
     return (agent, env, cast), meta, step
 
 
-def record_run(run: Path, step: int | None = None, out: Path | None = None, episodes: int = 1) -> Summary:
-    """Record a run's saved policy (default: the latest) to `out`, by default <run>/rollouts/step_<N>.rrd."""
-    player, meta, step = load_player(run, step)
+def record_run(run: Path, step: int | None = None, out: Path | None = None, episodes: int = 1,
+               code: dict[str, AgentSpec] | None = None) -> Summary:
+    """Record a run's saved policy (default: the latest) to `out`, by default <run>/rollouts/step_<N>.rrd;
+    an outside agent's class from `code`."""
+    player, meta, step = load_player(run, step, code or {})
     path = out or store.rollout_path(run, step)
     recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}"
     return record_rollouts({meta["agent"]: player}, path, f"harness-{meta.get('suite', 'results')}",
@@ -439,15 +442,16 @@ def record_run(run: Path, step: int | None = None, out: Path | None = None, epis
 
 
 def record_compare(directory: Path, task: str, seed: int, step: int | None = None, out: Path | None = None,
-                   episodes: int = 1) -> Summary:
-    """Every agent with a saved policy for (task, seed) under a suite folder, from the same initial states."""
+                   episodes: int = 1, code: dict[str, AgentSpec] | None = None) -> Summary:
+    """Every agent with a saved policy for (task, seed) under a suite folder, from the same initial states;
+    outside agents' classes from `code`."""
     split_task(task)
     runs = [r for r in store.runs_of(directory, task, seed) if store.policy_steps(r)]
     if not runs:
         raise UserError(f"no saved policies for task {task} seed {seed} under {directory}")
     players, steps = {}, []
     for run in runs:
-        player, meta, n = load_player(run, step)
+        player, meta, n = load_player(run, step, code or {})
         players[meta["agent"]] = player
         steps.append(f"{meta['agent']}={n}")
     path = out or store.compare_rollout_path(directory, task, seed, step)

@@ -94,6 +94,9 @@ def read_runs(directory: Path) -> pd.DataFrame:
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
                      "device": meta.get("device", ""), "base_agent": meta.get("base_agent", agent),
+                     # What the report needs of the agent and the task; runs made before config.json kept them
+                     # lack them (see `soft_critics` and `action_dims`).
+                     "soft_critic": meta.get("soft_critic"), "act_dim": meta.get("act_dim"),
                      "config_hash": meta.get("config_hash"), "configured": bool(meta),
                      "overrides": json.dumps(meta.get("overrides", {}), sort_keys=True),
                      # Runs written before config.json kept `group_seeds` count as one group per cell.
@@ -395,9 +398,32 @@ def iqm_curve(scores: pd.DataFrame, agent: str, seed: int, reps: int) -> pd.Data
     return pd.DataFrame(rows)
 
 
+def action_dims(runs: pd.DataFrame, tasks: Iterable[str]) -> dict[str, int | None]:
+    """dim(A) of each task (SAC's target entropy is -dim(A)) as its runs' config.json gives it; for
+    runs made before config.json kept it, that of the DeepMind Control task of that name, built by
+    the harness; None, with one warning for all such tasks, where neither tells."""
+    from harness.env import TASKS
+
+    dims, untold = {}, []
+    for task in tasks:
+        said = runs.loc[(runs["task"] == task) & runs["configured"], "act_dim"].dropna()
+        if len(said):
+            dims[task] = int(said.iloc[0])
+        elif task in TASKS:
+            dims[task] = task_action_dim(task)
+        else:
+            dims[task] = None
+            untold.append(task)
+    if untold:
+        warnings.warn(f"no action size known for {', '.join(untold)}: their runs' config.json gives none and no "
+                      "DeepMind Control task has that name; the temperature figure shows no target entropy there",
+                      stacklevel=2)
+    return dims
+
+
 @cache
-def action_dim(task: str) -> int:
-    """dim(A) of a DMC task (not stored with results); SAC's target entropy is -dim(A)."""
+def task_action_dim(task: str) -> int:
+    """dim(A) of one of dm_control's own tasks, from the task itself."""
     from harness.env import Env
 
     return Env(task, 0).act_dim
@@ -698,8 +724,9 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
     return fig
 
 
-def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
-    """Alpha (log scale) and policy entropy in nats against the target -dim(A), for the agents that log them."""
+def temperature_figure(train: pd.DataFrame, style: Style, act_dims: Mapping[str, int | None]) -> Figure | None:
+    """Alpha (log scale) and policy entropy in nats against the target -dim(A) (`act_dims` by task,
+    None where unknown), for the agents that log them."""
     d = train.dropna(subset=["alpha"])
     if d.empty:
         return None
@@ -728,8 +755,11 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
             grid.axes[0, i].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             grid.axes[0, i].yaxis.set_minor_formatter(NullFormatter())
         # The target's value goes in the title, not beside its line, where it would sit on the curves.
-        finish_axis(grid.axes[0, i], f"{task} (target entropy −{action_dim(task)} nats)", r"temperature $\alpha$")
-        grid.axes[1, i].axhline(-action_dim(task), color="black", ls="--", lw=1)
+        dim = act_dims[task]
+        target = "unknown" if dim is None else f"−{dim} nats"
+        finish_axis(grid.axes[0, i], f"{task} (target entropy {target})", r"temperature $\alpha$")
+        if dim is not None:
+            grid.axes[1, i].axhline(-dim, color="black", ls="--", lw=1)
         finish_axis(grid.axes[1, i], None, "policy entropy (nats)")
         grid.axes[1, i].set_xlabel("environment steps")
     target_entry = (Line2D([], [], color="black", ls="--", lw=1), "target entropy −dim(A), nats")
@@ -741,18 +771,25 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
 
 def soft_critics(runs: pd.DataFrame) -> set[str]:
     """The agents whose critic learns a soft value (SAC's, and variants of it): they are compared
-    with soft returns, never with plain ones. An agent whose code is not here is taken as plain.
-    Runs not started yet have no config.json to name their base agent, nor a critic to compare."""
-    from harness import registry
+    with soft returns, never with plain ones. A run's config.json says so (`soft_critic`); for a run
+    made before it did, a built-in agent's class tells, and any other agent is taken as plain, with
+    one warning: the report imports no code that a results folder names. Runs not started yet have
+    no config.json, nor a critic to compare."""
+    from agents import AGENTS
 
-    soft = set()
+    soft, untold = set(), set()
     started = runs[runs["configured"]]
-    for agent, base in started[["agent", "base_agent"]].drop_duplicates().itertuples(index=False):
-        try:
-            if registry.lookup(base).cls.soft_value:
-                soft.add(agent)
-        except UserError as e:
-            warnings.warn(f"{e}; its critic is compared with the plain discounted return", stacklevel=2)
+    for agent, base, said in started[["agent", "base_agent", "soft_critic"]].itertuples(index=False):
+        if pd.isna(said) and base in AGENTS:
+            said = AGENTS[base].cls.soft_value
+        if pd.isna(said):
+            untold.add(agent)
+        elif said:
+            soft.add(agent)
+    if untold - soft:
+        warnings.warn(f"the config.json of {', '.join(sorted(untold - soft))} does not say whether its critic is soft "
+                      "(made before it did), and the report imports no agent code: compared with the plain "
+                      "discounted return", stacklevel=2)
     return soft
 
 
@@ -1347,7 +1384,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     evals, train, values = rows["evals"], rows["train"], rows["values"]
     figures, tables = out / "figures", out / "tables"
     tables.mkdir(parents=True, exist_ok=True)
-    written = {"runs": runs}
+    written = {"runs": runs.drop(columns=["soft_critic", "act_dim"])}  # read by the figures; config.json keeps them
     protocol = shared_protocol(runs)
     swept = sweeps(runs)
     style = Style(palette(runs["agent"], swept), band, ylim, protocol)
@@ -1394,7 +1431,9 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                "### Performance profile", "", image(profile, "performance profile"), "",
                "Fraction of runs (averaged over tasks) whose final score exceeds τ; band: 95% percentile interval "
                f"of a stratified bootstrap ({reps:,} resamples).", ""]
-        temperature = temperature_figure(train, style) if not train.empty else None
+        tasks_with_alpha = train.dropna(subset=["alpha"])["task"].unique()
+        temperature = (temperature_figure(train, style, action_dims(runs, tasks_with_alpha))
+                       if not train.empty else None)
         if temperature:
             md += ["## SAC temperature and entropy", "",
                    image(save(temperature, figures, "temperature_entropy"), "alpha and entropy"), "",

@@ -145,8 +145,11 @@ def read_json(path: Path) -> dict | None:
     return data if isinstance(data, dict) else None
 
 
+# soft_critic, obs_dim and act_dim tell a report what it needs of the agent and the task without
+# their code; runs made before they were recorded lack them.
 CONFIG_TYPES = {"suite": str, "agent": str, "base_agent": str, "overrides": dict, "task": str, "seed": int,
-                "config": dict, "config_hash": str, "starts": list, "group_seeds": list, "protocol": dict}
+                "config": dict, "config_hash": str, "starts": list, "group_seeds": list, "protocol": dict,
+                "soft_critic": bool, "obs_dim": int, "act_dim": int}
 
 
 def read_config(run: Path) -> dict | None:

@@ -9,11 +9,13 @@ import resource
 import shutil
 import signal
 import subprocess
+import sys
+import time
 
 import pandas as pd
 import pytest
 
-from conftest import cli_main, harness_cmd
+from conftest import ROOT, cli_main, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite
 from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
@@ -332,3 +334,98 @@ def test_a_leftover_checkpoint_of_a_done_group_is_removed_by_the_next_run(traine
     assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 0
     assert "left behind by a group whose runs are done" in capsys.readouterr().out
     assert not torn.exists()
+
+
+# -- issue 40, cause 1: nothing read from a results folder chooses code to import ----------------
+
+EXAMPLES = ROOT / "docs" / "examples"
+# What a module named by a results folder would do: run code where it is imported.
+PLANTED = '''import pathlib
+pathlib.Path(__file__).with_name("planted-ran").write_text("ran")
+print("Beautiful is better than ugly.")
+'''
+
+
+# An outside agent: SAC under a name of its own.
+AGENT_MODULE = 'from agents import sac\n\n\nclass {cls}(sac.SAC):\n    """SAC by another name"""\n\n' \
+               '    PARAMS = sac.PARAMS\n'
+
+
+def as_an_older_run(run, **changes) -> None:
+    """config.json as the harness wrote it before it kept what a report needs of an agent, changed."""
+    meta = json.loads((run / "config.json").read_text())
+    for key in ("soft_critic", "obs_dim", "act_dim"):
+        meta.pop(key, None)
+    (run / "config.json").write_text(json.dumps({**meta, **changes}))
+
+
+def run_with(**options: str) -> list[str]:
+    """RUN with some of its options given other values, e.g. agents="my_module:MyAgent"."""
+    args = list(RUN)
+    for key, value in options.items():
+        args[args.index(f"--{key}") + 1] = value
+    return args
+
+
+@pytest.mark.parametrize("base", ["notes:Zen", "this:Zen"])
+def test_report_and_record_import_no_module_a_config_names(trained, tmp_path, monkeypatch, capsys, base):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    as_an_older_run(run, base_agent=base)
+    (tmp_path / "notes.py").write_text(PLANTED)  # beside the results folder, in the working directory
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "this", raising=False)  # `import this` prints the Zen only once
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r"), "--reps", "20") == 0
+    captured = capsys.readouterr()
+    assert "Beautiful is better" not in captured.out + captured.err
+    assert not (tmp_path / "planted-ran").exists() and "this" not in sys.modules
+    assert "does not say whether its critic is soft" in captured.err
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    one_line_error(capsys, f"run of agent {base!r}", "not built in", f"--agent-code {base}")
+    assert not (tmp_path / "planted-ran").exists() and "this" not in sys.modules
+
+
+@pytest.mark.parametrize("command", ["report", "status", "export"])
+def test_only_a_name_the_user_gives_finds_code_in_the_working_directory(trained, tmp_path, monkeypatch, capsys,
+                                                                          command):
+    root = copy_of(trained, tmp_path)
+    monkeypatch.chdir(tmp_path)
+    args = {"report": ["--out", str(tmp_path / "r"), "--reps", "20"], "export": [str(tmp_path / "e")]}
+    assert cli_main(monkeypatch, command, str(root / "smoke"), *args.get(command, [])) == 0
+    assert str(tmp_path) not in sys.path
+
+
+def test_a_report_reads_what_it_needs_of_an_agent_from_config_json(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    meta = store.read_config(store.run_dir(root, "smoke", "sac", TASK, 0))
+    assert (meta["soft_critic"], meta["obs_dim"], meta["act_dim"]) == (True, 5, 1)
+    from harness import report
+
+    runs = report.read_runs(root / "smoke").assign(base_agent="notes:Zen")  # no code by that name is looked for
+    assert report.soft_critics(runs) == {"sac"}
+    assert report.action_dims(runs.assign(act_dim=7), [TASK]) == {TASK: 7}  # the task's env is not built for it
+    with pytest.warns(UserWarning, match="no action size known for made_up-task"):
+        assert report.action_dims(runs.assign(act_dim=None), [TASK, "made_up-task"]) == {TASK: 1, "made_up-task": None}
+
+
+def test_record_imports_an_outside_agent_only_when_the_user_names_it(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    # The docs' example agent is SAC with one more key: sac's saved policy loads into it.
+    as_an_older_run(store.run_dir(root, "smoke", "sac", TASK, 0), base_agent="my_sac:ScaledEntropySAC")
+    shutil.copy(EXAMPLES / "my_sac.py", tmp_path)  # found in the working directory, once named
+    (tmp_path / "other_agent.py").write_text(AGENT_MODULE.format(cls="Other"))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "my_sac", raising=False)
+    record = ["record", str(root / "smoke"), "--agent", "sac", "--task", TASK, "--out", str(tmp_path / "a.rrd")]
+    assert cli_main(monkeypatch, *record) == 2
+    one_line_error(capsys, "--agent-code my_sac:ScaledEntropySAC")
+    assert "my_sac" not in sys.modules
+    assert cli_main(monkeypatch, *record, "--agent-code", "other_agent:Other") == 2
+    err = capsys.readouterr().err
+    assert "harness: importing user code for agent other_agent:Other (--agent-code)\n" in err
+    assert "harness: error:" in err and "allow it with --agent-code my_sac:ScaledEntropySAC" in err
+    assert cli_main(monkeypatch, *record, "--agent-code", "my_sac:ScaledEntropySAC") == 0
+    assert "importing user code for agent my_sac:ScaledEntropySAC" in capsys.readouterr().err
+    assert (tmp_path / "a.rrd").stat().st_size > 0
+    assert cli_main(monkeypatch, *record, "--agent-code", "sac") == 2
+    one_line_error(capsys, "a built-in agent needs no --agent-code")

@@ -88,7 +88,8 @@ def test_at_entropy_scale_one_it_is_sac_number_for_number(tmp_path):
 
 def test_it_records_from_its_policy_file_and_reports(results, monkeypatch, tmp_path):
     out = tmp_path / "played.rrd"
-    assert cli_main(monkeypatch, "record", str(results), "--agent", RUN_NAME, "--task", TASK, "--out", str(out)) == 0
+    assert cli_main(monkeypatch, "record", str(results), "--agent", RUN_NAME, "--task", TASK, "--out", str(out),
+                    "--agent-code", NAME) == 0
     entities = {c.entity_path for c in RrdReader(out).stream().to_chunks()}
     assert f"/{RUN_NAME}/q_gap" in entities
     assert cli_main(monkeypatch, "report", str(results), "--out", str(tmp_path / "report"), "--reps", "20") == 0

@@ -430,9 +430,9 @@ def test_a_variant_not_started_yet_is_no_unknown_agent():
     # A queued run has no config.json, so nothing names its base agent: it must not be warned about
     # (or judged) as an agent of unknown code, while a started one is judged by its base.
     runs = pd.DataFrame([
-        {"agent": "sac-fixed.alpha-0.1", "base_agent": "sac-fixed", "configured": True},
-        {"agent": "sac-fixed.alpha-0.3", "base_agent": "sac-fixed.alpha-0.3", "configured": False},
-        {"agent": "td3", "base_agent": "td3", "configured": True},
+        {"agent": "sac-fixed.alpha-0.1", "base_agent": "sac-fixed", "configured": True, "soft_critic": None},
+        {"agent": "sac-fixed.alpha-0.3", "base_agent": "sac-fixed.alpha-0.3", "configured": False, "soft_critic": None},
+        {"agent": "td3", "base_agent": "td3", "configured": True, "soft_critic": None},
     ])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -471,7 +471,8 @@ def test_a_temperature_axis_with_few_powers_of_ten_is_labelled_between_them():
     steps = np.arange(1_000, 30_001, 1_000)
     train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
                           "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
-    fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), "none", "task", OURS))
+    fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), "none", "task", OURS),
+                                   {"cartpole-swingup": 1})
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
     shown = [t for t in ax.yaxis.get_majorticklocs() if lo <= t <= hi]
@@ -491,7 +492,8 @@ def test_a_curve_one_seed_reached_is_named_where_its_band_has_no_width():
     train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
                           "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
     for band, said in (("ci", True), ("minmax", False)):
-        fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), band, "task", OURS))
+        fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), band, "task", OURS),
+                                       {"cartpole-swingup": 1})
         assert ("(sac on cartpole-swingup)" in fig._suptitle.get_text()) == said
 
 
