@@ -362,7 +362,10 @@ def curve(g: pd.DataFrame, column: str, band: str) -> pd.DataFrame:
         else:
             lo, hi = m, m
         rows.append({"step": step, "mean": m, "lo": lo, "hi": hi, "n": len(x)})
-    return pd.DataFrame(rows, columns=["step", "mean", "lo", "hi", "n"])
+    out = pd.DataFrame(rows, columns=["step", "mean", "lo", "hi", "n"])
+    # Where no step has a value (an agent whose Q is NaN throughout), numbers still: matplotlib
+    # cannot draw empty columns of no type.
+    return out if rows else out.astype(float)
 
 
 def one_seed(c: pd.DataFrame, band: str) -> bool:

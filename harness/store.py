@@ -72,8 +72,15 @@ def run_dir(root: Path, suite: str, agent: str, task: str, seed: int) -> Path:
 
 
 def run_in(directory: Path, agent: str, task: str, seed: int) -> Path:
-    """The run folder of (agent, task, seed) under a suite's results folder."""
-    return Path(directory) / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
+    """The run folder of (agent, task, seed) under a suite's results folder; a UserError where its
+    names are not a run folder's (`RUN_PARTS`), so that no command writes a run that the others
+    cannot read back: planning asks here before anything is written."""
+    run = Path(directory) / "runs" / f"agent={agent}" / f"task={task}" / f"seed={seed}"
+    if run_id(run) is None:
+        raise UserError(f"{agent}/{task}/seed={seed} cannot name a run folder: an agent's name (module.Class for "
+                        "module:Class) must be ASCII letters, digits, '_', '.' or '-' and start with a letter or "
+                        "digit, a task domain-task, a seed a number")
+    return run
 
 
 def policy_path(run: Path, step: int) -> Path:
@@ -233,7 +240,11 @@ def check_tree(root: Path) -> None:
                                     "out of a results folder: remove it, or copy what it points to")
 
 
-RUN_PARTS = re.compile(r"agent=([A-Za-z0-9][A-Za-z0-9_.-]*)/task=([a-z0-9_]+-[a-z0-9_]+)/seed=(0|[1-9][0-9]*)")
+# The one rule for a name that becomes a folder's (a suite's, an agent's, a variant's): ASCII, so that
+# every file system keeps it as written, and never starting with '.' or '-'.
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+# Tasks are dm_control's names, humanoid_CMU-stand among them.
+RUN_PARTS = re.compile(rf"agent=({NAME.pattern})/task=([A-Za-z0-9_]+-[A-Za-z0-9_]+)/seed=(0|[1-9][0-9]*)")
 
 
 def run_id(run: Path) -> tuple[str, str, int] | None:

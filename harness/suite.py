@@ -22,7 +22,6 @@ a results folder or a recording's entity path cannot hold ':'.
 """
 
 import itertools
-import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,10 +30,10 @@ from harness import registry
 from harness.config import resolve
 from harness.env import TASKS
 from harness.errors import UserError, unknown
+from harness.store import NAME
 
 SUITES_DIR = Path(__file__).resolve().parent.parent / "suites"
 MAX_SEEDS = 1000  # seeds of one run; each is a lane in memory
-NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agent", "variant", "sweep"}
 
 

@@ -429,3 +429,49 @@ def test_record_imports_an_outside_agent_only_when_the_user_names_it(trained, tm
     assert (tmp_path / "a.rrd").stat().st_size > 0
     assert cli_main(monkeypatch, *record, "--agent-code", "sac") == 2
     one_line_error(capsys, "a built-in agent needs no --agent-code")
+
+
+# -- issue 40, cause 7: what `run` accepts, every other command reads back ------------------------
+
+@pytest.mark.parametrize("module, cls", [("_private", "Agent"), ("evilagents", "Агент")])
+def test_an_agent_whose_name_cannot_name_a_run_folder_is_refused_at_planning(tmp_path, monkeypatch, capsys, module,
+                                                                               cls):
+    (tmp_path / f"{module}.py").write_text(AGENT_MODULE.format(cls=cls))
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, *run_with(agents=f"{module}:{cls}"), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    one_line_error(capsys, f"{module}.{cls}/{TASK}/seed=0 cannot name a run folder", "ASCII")
+    assert not (tmp_path / "out").exists()
+
+
+def test_every_task_and_agent_run_accepts_names_a_run_folder(tmp_path):
+    from harness import registry
+    from harness.env import TASKS
+
+    for agent in registry.names():
+        for task in TASKS:
+            assert store.run_id(store.run_dir(tmp_path, "s", agent, task, 3)) == (agent, task, 3)
+
+
+def test_a_run_of_a_task_with_capitals_reads_back_in_every_command(tmp_path, monkeypatch, capsys):
+    task = "humanoid_CMU-stand"
+    tiny = ["--set", "episode_steps=20", "--set", "eval_every=20", "--set", "init_steps=10", "--set", "batch_size=8",
+            "--set", "hidden=16", "--set", "eval_episodes=1", "--set", "value_episodes=0", "--set", "record=false"]
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", "sac", "--tasks", task, "--seeds", "1",
+                    "--steps", "40", *tiny, "--out", str(tmp_path)) == 0
+    folder = str(tmp_path / "smoke")
+    for args in (["status", folder], ["report", folder, "--out", str(tmp_path / "r"), "--reps", "20"],
+                 ["export", folder, str(tmp_path / "e")],
+                 ["record", folder, "--agent", "sac", "--task", task, "--out", str(tmp_path / "a.rrd")]):
+        assert cli_main(monkeypatch, *args) == 0, capsys.readouterr().err
+    assert "not a run folder" not in capsys.readouterr().err
+    assert store.run_id(next((tmp_path / "e").glob("runs/*/*/*"))) == ("sac", task, 0)
+
+
+def test_a_report_draws_an_agent_whose_q_value_is_nan(trained, tmp_path, monkeypatch):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    for kind in ("evals", "values"):  # what the loop writes of an agent whose q_value is NaN
+        rows = pd.read_parquet(run / f"{kind}.parquet").assign(q_initial=float("nan"))
+        store.write_rows(run / f"{kind}.parquet", rows.to_dict("records"), store.SCHEMAS[kind])
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r"), "--reps", "20") == 0
+    assert (tmp_path / "r" / "figures" / "overestimation.png").exists()
