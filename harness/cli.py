@@ -179,8 +179,12 @@ def run(
     if interrupted:
         console.print("stopped; run the same command again to resume")
         raise typer.Exit(130)
-    if errors:
-        console.print(f"[red]{len(errors)} run group(s) failed[/red]; see `harness status {root / s.name}`")
+    failed = [f"{g.agent}/{g.task}/seed={seed}" for g in p.groups for seed in g.seeds
+              if runstate.state(g.run_dir(seed)) == "failed"]
+    if failed or errors:
+        named = ", ".join(failed[:10]) + (f" and {len(failed) - 10} more" if len(failed) > 10 else "")
+        what = f"{len(failed)} run(s) failed: {named}" if failed else f"{len(errors)} run group(s) failed"
+        console.print(f"[red]{what}[/red]; see `harness status {root / s.name}`", soft_wrap=True)
         raise typer.Exit(1)
 
 

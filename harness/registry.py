@@ -43,19 +43,26 @@ def lookup(name: str) -> AgentSpec:
         if not module or not attr:
             raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
         try:
-            found = getattr(importlib.import_module(module), attr)
-        except ImportError as e:
-            raise UserError(f"agent {name!r}: cannot import {module}: {e}") from None
-        except AttributeError:
-            raise UserError(f"agent {name!r}: module {module} has no {attr!r}") from None
-        return outside(name, found)
+            imported = importlib.import_module(module)
+        except Exception as e:  # the module's own code runs here: any error, a SyntaxError or what it raises
+            raise UserError(f"agent {name!r}: cannot import {module}: {why(e)}") from None
+        if not hasattr(imported, attr):
+            raise UserError(f"agent {name!r}: module {module} has no {attr!r}")
+        return outside(name, getattr(imported, attr))
     points = entry_points()
     if name in points:
         try:
-            return outside(name, points[name].load())
-        except (ImportError, AttributeError) as e:
-            raise UserError(f"agent {name!r}: cannot load its entry point {points[name].value}: {e}") from None
+            found = points[name].load()
+        except Exception as e:
+            raise UserError(f"agent {name!r}: cannot load its entry point {points[name].value}: {why(e)}") from None
+        return outside(name, found)
     raise unknown("agent", name, names())
+
+
+def why(error: Exception) -> str:
+    """An import's error in one line: an ImportError says what is missing itself, others need their kind."""
+    text = str(error) if isinstance(error, ImportError) else f"{type(error).__name__}: {error}"
+    return text.splitlines()[0] if text else type(error).__name__
 
 
 def outside(name: str, cls: object) -> AgentSpec:

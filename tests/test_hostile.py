@@ -475,3 +475,98 @@ def test_a_report_draws_an_agent_whose_q_value_is_nan(trained, tmp_path, monkeyp
         store.write_rows(run / f"{kind}.parquet", rows.to_dict("records"), store.SCHEMAS[kind])
     assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r"), "--reps", "20") == 0
     assert (tmp_path / "r" / "figures" / "overestimation.png").exists()
+
+
+
+# -- issue 40, cause 10: outside agents that misbehave --------------------------------------------
+
+@pytest.mark.parametrize("name, source, said", [
+    ("broken_syntax:Agent", "class Agent(:\n", "cannot import broken_syntax: SyntaxError: "),
+    ("raises_at_import:Agent", "raise RuntimeError('no GPU here')\n", "cannot import raises_at_import: "
+                                                                       "RuntimeError: no GPU here"),
+    ("..rel:Agent", None, "cannot import ..rel: TypeError: "),
+])
+def test_an_outside_agent_that_fails_to_import_is_one_line(tmp_path, monkeypatch, capsys, name, source, said):
+    if source is not None:
+        (tmp_path / f"{name.partition(':')[0]}.py").write_text(source)
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", name, "--out", str(tmp_path / "out")) == 2
+    one_line_error(capsys, f"agent {name!r}: {said}")
+    assert not (tmp_path / "out").exists()
+
+
+POISONED = '''import torch
+
+from agents import sac
+
+
+class Poisoned(sac.SAC):
+    """SAC whose actor's weights turn NaN at its first update"""
+
+    PARAMS = sac.PARAMS
+
+    def update(self, batch):
+        with torch.no_grad():
+            self.actor.net[0].weight.fill_(float("nan"))
+        return super().update(batch)
+'''
+
+
+def test_run_exits_1_and_names_the_runs_when_every_seed_diverged(tmp_path, monkeypatch, capsys):
+    (tmp_path / "poisoned.py").write_text(POISONED)
+    monkeypatch.chdir(tmp_path)
+    args = run_with(agents="poisoned:Poisoned", seeds="2")
+    assert cli_main(monkeypatch, *args, "--out", str(tmp_path / "out")) == 1
+    out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
+    assert (f"2 run(s) failed: poisoned.Poisoned/{TASK}/seed=0, poisoned.Poisoned/{TASK}/seed=1" in out), out
+    for seed in (0, 1):
+        assert runstate.state(store.run_dir(tmp_path / "out", "smoke", "poisoned.Poisoned", TASK, seed)) == "failed"
+
+
+STUCK = '''import threading
+
+from agents import sac
+
+
+class Stuck(sac.SAC):
+    """SAC whose update stops returning at its 150th call"""
+
+    PARAMS = sac.PARAMS
+    calls = 0
+
+    def update(self, batch):
+        Stuck.calls += 1
+        if Stuck.calls >= 150:
+            threading.Event().wait()
+        return super().update(batch)
+'''
+
+
+@pytest.mark.slow
+def test_the_first_ctrl_c_stops_a_run_whose_update_never_returns(tmp_path):
+    (tmp_path / "stuck.py").write_text(STUCK)
+    # A grace of 3 s instead of a minute, set in the driver, which decides when a group is stuck.
+    command = [sys.executable, "-c", "import harness.scheduler as s; s.STOP_GRACE_S = 3.0; "
+               "from harness.cli import main; main()",
+               *run_with(agents="stuck:Stuck", steps="1000"), "--workers", "1", "--out", str(tmp_path / "out")]
+    proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    run = store.run_dir(tmp_path / "out", "smoke", "stuck.Stuck", TASK, 0)
+    try:
+        deadline = time.time() + 300
+        while (store.read_json(run / "status.json") or {}).get("step") != 200:  # checkpointed at 200
+            assert proc.poll() is None and time.time() < deadline, proc.stdout.read() if proc.poll() else "slow"
+            time.sleep(0.2)
+        time.sleep(3)  # update 150 comes at step 250: stuck by now
+        os.killpg(proc.pid, signal.SIGINT)  # one Ctrl-C
+        output, _ = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, output
+    assert "Traceback" not in output and "abandoned" in output, output
+    status = store.read_json(run / "status.json")
+    assert (status["state"], status["step"]) == ("pending", 200), status
+    assert not (run / lock.NAME).exists()
+    assert store.group_checkpoints(tmp_path / "out", "smoke", "stuck.Stuck", TASK)
