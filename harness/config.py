@@ -55,6 +55,10 @@ def params(agent: str, spec: AgentSpec | None = None) -> dict[str, Param]:
     return {**LOOP_PARAMS, **own}
 
 
+def defaults(agent: str) -> dict:
+    return {key: p.default for key, p in params(agent).items()}
+
+
 def parse_value(text: str) -> object:
     """A `--set` value as TOML reads it (1e-4, 3, true, "x"); a bare word stays a string."""
     try:

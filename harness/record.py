@@ -415,7 +415,7 @@ def parse_step(step: str) -> int | None:
         raise UserError(f"--step must be 'latest' or a step number, got {step!r}") from None
 
 
-def load_player(run: Path, step: int | None, code: dict[str, AgentSpec]) -> tuple[Player, dict, int]:
+def load_player(run: Path, step: int | None, code: dict[str, AgentSpec] | None = None) -> tuple[Player, dict, int]:
     """A run's saved policy, an env of the seed's own recording stream and the run's arithmetic,
     with its config and step; an outside agent's class from `code` (`policy.agent_of`).
 
@@ -434,7 +434,7 @@ def record_run(run: Path, step: int | None = None, out: Path | None = None, epis
                code: dict[str, AgentSpec] | None = None) -> Summary:
     """Record a run's saved policy (default: the latest) to `out`, by default <run>/rollouts/step_<N>.rrd;
     an outside agent's class from `code`."""
-    player, meta, step = load_player(run, step, code or {})
+    player, meta, step = load_player(run, step, code)
     path = out or store.rollout_path(run, step)
     recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}"
     return record_rollouts({meta["agent"]: player}, path, f"harness-{meta.get('suite', 'results')}",
@@ -451,7 +451,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
         raise UserError(f"no saved policies for task {task} seed {seed} under {directory}")
     players, steps = {}, []
     for run in runs:
-        player, meta, n = load_player(run, step, code or {})
+        player, meta, n = load_player(run, step, code)
         players[meta["agent"]] = player
         steps.append(f"{meta['agent']}={n}")
     path = out or store.compare_rollout_path(directory, task, seed, step)
