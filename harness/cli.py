@@ -65,6 +65,15 @@ def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> 
     return names
 
 
+def import_from_working_dir() -> None:
+    """Let a `module:Class` the user names find its module in the working directory, as `python -m`
+    would; appended, so that it never shadows an installed package. Only for names the user gives
+    (`run`'s suite and --agents, `record --agent-code`, `list --params`): report, status and export
+    import no agent code, and nothing a results folder names is ever imported."""
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
+
+
 def check_ray(address: str | None, device: str, cpus: float, gpus: float) -> None:
     """Ray is an optional extra, and it hides the GPUs from a task that asks for none."""
     import importlib.util
@@ -112,6 +121,7 @@ def run(
     if not out.strip():  # Path("") would be the working directory
         raise UserError("--out is empty; give a results folder, e.g. --out results")
     root = Path(out)
+    import_from_working_dir()  # every agent a run trains is named by the user: its suite file or --agents
     s = suites.load(suite)
     seed_ids = parse_seeds(seeds, seed_list, s.seeds)
     if agents is not None:
@@ -169,8 +179,12 @@ def run(
     if interrupted:
         console.print("stopped; run the same command again to resume")
         raise typer.Exit(130)
-    if errors:
-        console.print(f"[red]{len(errors)} run group(s) failed[/red]; see `harness status {root / s.name}`")
+    failed = [f"{g.agent}/{g.task}/seed={seed}" for g in p.groups for seed in g.seeds
+              if runstate.state(g.run_dir(seed)) == "failed"]
+    if failed or errors:
+        named = ", ".join(failed[:10]) + (f" and {len(failed) - 10} more" if len(failed) > 10 else "")
+        what = f"{len(failed)} run(s) failed: {named}" if failed else f"{len(errors)} run group(s) failed"
+        console.print(f"[red]{what}[/red]; see `harness status {root / s.name}`", soft_wrap=True)
         raise typer.Exit(1)
 
 
@@ -186,6 +200,8 @@ def list_(
     from harness.paramdocs import show
 
     if params is not None:
+        if ":" in params:
+            import_from_working_dir()
         table = Table("key", "default", "range", "meaning", "source")
         own_first = sorted(config.params(params).items(), key=lambda item: item[0] in config.LOOP_PARAMS)
         for key, p in own_first:
@@ -230,6 +246,27 @@ def status(directory: Annotated[Path, typer.Argument(help="a suite's results fol
     console.print(", ".join(f"{v} {k}" for k, v in sorted(counts.items())))
 
 
+AGENT_CODE_HELP = ("an outside agent a run names (module:Class, or a name an installed package registers) whose "
+                   "code to import: only ever the code you name here; repeatable")
+
+
+def user_agents(names: list[str]) -> dict:
+    """The outside agents the user named with --agent-code, imported (and said so): the only code a
+    command that rebuilds agents from a results folder may run besides the harness's own."""
+    from agents import AGENTS
+    from harness import registry
+
+    code = {}
+    for name in names:
+        if name in AGENTS:
+            raise UserError(f"--agent-code {name}: a built-in agent needs no --agent-code")
+        if ":" in name:
+            import_from_working_dir()
+        print(f"harness: importing user code for agent {name} (--agent-code)", file=sys.stderr)
+        code[name] = registry.lookup(name)
+    return code
+
+
 @app.command()
 def record(
     directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/smoke")],
@@ -241,6 +278,7 @@ def record(
     out: Annotated[Path | None, typer.Option(help="the .rrd file (default: <run>/rollouts/step_<N>.rrd)")] = None,
     compare: Annotated[bool, typer.Option(help="every agent with a saved policy for the task and seed, "
                                                "side by side from the same initial states")] = False,
+    agent_code: Annotated[list[str], typer.Option(help=AGENT_CODE_HELP)] = [],
 ) -> None:
     """Record evaluation episodes of a saved policy as a Rerun .rrd file (open it with `rerun FILE`)."""
     from harness import record as rec
@@ -251,14 +289,15 @@ def record(
         raise UserError(f"--out must name a .rrd file, got {out}")
     store.run_dirs(directory)
     n = rec.parse_step(step)
+    code = user_agents(agent_code)
     if compare:
         if agent is not None:
             raise UserError("give --agent or --compare, not both")
-        summary = rec.record_compare(directory, task, seed, n, out, episodes)
+        summary = rec.record_compare(directory, task, seed, n, out, episodes, code)
     else:
         if agent is None:
             raise UserError("give --agent A, or --compare for every agent of the task")
-        summary = rec.record_run(rec.find_run(directory, agent, task, seed), n, out, episodes)
+        summary = rec.record_run(rec.find_run(directory, agent, task, seed), n, out, episodes, code)
     size = summary.path.stat().st_size / 1e6
     console.print(f"wrote {summary.path} ({size:.1f} MB: {summary.steps} steps, {summary.frames} camera frames, "
                   f"{summary.seconds:.1f} s)", soft_wrap=True)
@@ -335,6 +374,7 @@ def evaluate(
     tasks: Annotated[str | None, typer.Option(help="comma-separated tasks (default: all)")] = None,
     seeds: Annotated[str | None, typer.Option(help="comma-separated seeds, e.g. 0,3 (default: all)")] = None,
     out: Annotated[Path | None, typer.Option(help="the .parquet file (default: DIRECTORY/evaluate.parquet)")] = None,
+    agent_code: Annotated[list[str], typer.Option(help=AGENT_CODE_HELP)] = [],
 ) -> None:
     """Play saved policies' deterministic action again, without training, from the initial states of
     their run's final evaluation on: one parquet row per episode."""
@@ -354,7 +394,8 @@ def evaluate(
         seed_ids = None if names["seeds"] is None else [int(s) for s in names["seeds"]]
     except ValueError:
         raise UserError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
-    rows, without = ev.evaluate_folder(directory, episodes, names["agents"], names["tasks"], seed_ids)
+    rows, without = ev.evaluate_folder(directory, episodes, names["agents"], names["tasks"], seed_ids,
+                                       user_agents(agent_code))
     store.write_rows(target, rows, store.POLICY_EVAL_SCHEMA)
     table = Table("agent", "task", "seed", "step", "episodes", "mean return", "the run's own episodes")
     for r in ev.summary(rows):
@@ -421,10 +462,6 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 
 def main() -> None:
     warnings.showwarning = one_line_warning
-    # `--agents my_agent:MySAC` finds my_agent.py in the working directory, as `python -m` would;
-    # appended, so that it never shadows an installed package.
-    if os.getcwd() not in sys.path:
-        sys.path.append(os.getcwd())
     try:
         app()
     except UserError as e:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents import AgentSpec
 from harness import loop, policy, precision, seeding, store
 from harness.env import Env
 from harness.errors import UserError, unknown
@@ -37,13 +38,14 @@ def select(directory: Path, agents: list[str] | None, tasks: list[str] | None,
     return with_policy, len(chosen) - len(with_policy)
 
 
-def evaluate_run(run: Path, episodes: int | None, scored: dict) -> list[dict]:
+def evaluate_run(run: Path, episodes: int | None, scored: dict, code: dict[str, AgentSpec] | None = None) -> list[dict]:
     """`episodes` (default: the run's `eval_episodes`) episodes of `run`'s latest policy, as rows of
-    store.POLICY_EVAL_SCHEMA; `scored` maps (agent, task, seed, step, episode) to the run's own return."""
+    store.POLICY_EVAL_SCHEMA; `scored` maps (agent, task, seed, step, episode) to the run's own return;
+    an outside agent's class from `code` (`policy.agent_of`)."""
     meta = store.read_config(run)
     if meta is None:
         raise UserError(f"{run} has a policy but no config.json to check it against")
-    agent, step = policy.load(run)
+    agent, step = policy.load(run, code=code)
     cfg = meta["config"]
     n = cfg["eval_episodes"] if episodes is None else episodes
     env = Env(meta["task"], seeding.env_random(meta["seed"], "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
@@ -62,13 +64,14 @@ def evaluate_run(run: Path, episodes: int | None, scored: dict) -> list[dict]:
 
 
 def evaluate_folder(directory: Path, episodes: int | None, agents: list[str] | None = None,
-                    tasks: list[str] | None = None, seeds: list[int] | None = None) -> tuple[list[dict], int]:
+                    tasks: list[str] | None = None, seeds: list[int] | None = None,
+                    code: dict[str, AgentSpec] | None = None) -> tuple[list[dict], int]:
     """Rows of every chosen run's policy (`evaluate_run`), and how many chosen runs have no policy."""
     runs, without = select(directory, agents, tasks, seeds)
     evals = store.load(directory, "evals")
     keys = zip(evals["agent"], evals["task"], evals["seed"], evals["step"], evals["episode"])
     scored = dict(zip(keys, evals["return"].astype(float)))
-    rows = [row for run in runs for row in evaluate_run(run, episodes, scored)]
+    rows = [row for run in runs for row in evaluate_run(run, episodes, scored, code)]
     return rows, without
 
 

@@ -9,11 +9,13 @@ import resource
 import shutil
 import signal
 import subprocess
+import sys
+import time
 
 import pandas as pd
 import pytest
 
-from conftest import cli_main, harness_cmd
+from conftest import ROOT, cli_main, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite
 from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
@@ -332,3 +334,239 @@ def test_a_leftover_checkpoint_of_a_done_group_is_removed_by_the_next_run(traine
     assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 0
     assert "left behind by a group whose runs are done" in capsys.readouterr().out
     assert not torn.exists()
+
+
+# -- issue 40, cause 1: nothing read from a results folder chooses code to import ----------------
+
+EXAMPLES = ROOT / "docs" / "examples"
+# What a module named by a results folder would do: run code where it is imported.
+PLANTED = '''import pathlib
+pathlib.Path(__file__).with_name("planted-ran").write_text("ran")
+print("Beautiful is better than ugly.")
+'''
+
+
+# An outside agent: SAC under a name of its own.
+AGENT_MODULE = 'from agents import sac\n\n\nclass {cls}(sac.SAC):\n    """SAC by another name"""\n\n' \
+               '    PARAMS = sac.PARAMS\n'
+
+
+def as_an_older_run(run, **changes) -> None:
+    """config.json as the harness wrote it before it kept what a report needs of an agent, changed."""
+    meta = json.loads((run / "config.json").read_text())
+    for key in ("soft_critic", "obs_dim", "act_dim"):
+        meta.pop(key, None)
+    (run / "config.json").write_text(json.dumps({**meta, **changes}))
+
+
+def run_with(**options: str) -> list[str]:
+    """RUN with some of its options given other values, e.g. agents="my_module:MyAgent"."""
+    args = list(RUN)
+    for key, value in options.items():
+        args[args.index(f"--{key}") + 1] = value
+    return args
+
+
+@pytest.mark.parametrize("base", ["notes:Zen", "this:Zen"])
+def test_report_and_record_import_no_module_a_config_names(trained, tmp_path, monkeypatch, capsys, base):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    as_an_older_run(run, base_agent=base)
+    (tmp_path / "notes.py").write_text(PLANTED)  # beside the results folder, in the working directory
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "this", raising=False)  # `import this` prints the Zen only once
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r"), "--reps", "20") == 0
+    captured = capsys.readouterr()
+    assert "Beautiful is better" not in captured.out + captured.err
+    assert not (tmp_path / "planted-ran").exists() and "this" not in sys.modules
+    assert "does not say whether its critic is soft" in captured.err
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    one_line_error(capsys, f"run of agent {base!r}", "not built in", f"--agent-code {base}")
+    assert not (tmp_path / "planted-ran").exists() and "this" not in sys.modules
+
+
+@pytest.mark.parametrize("command", ["report", "status", "export"])
+def test_only_a_name_the_user_gives_finds_code_in_the_working_directory(trained, tmp_path, monkeypatch, capsys,
+                                                                          command):
+    root = copy_of(trained, tmp_path)
+    monkeypatch.chdir(tmp_path)
+    args = {"report": ["--out", str(tmp_path / "r"), "--reps", "20"], "export": [str(tmp_path / "e")]}
+    assert cli_main(monkeypatch, command, str(root / "smoke"), *args.get(command, [])) == 0
+    assert str(tmp_path) not in sys.path
+
+
+def test_a_report_reads_what_it_needs_of_an_agent_from_config_json(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    meta = store.read_config(store.run_dir(root, "smoke", "sac", TASK, 0))
+    assert (meta["soft_critic"], meta["obs_dim"], meta["act_dim"]) == (True, 5, 1)
+    from harness import report
+
+    runs = report.read_runs(root / "smoke").assign(base_agent="notes:Zen")  # no code by that name is looked for
+    assert report.soft_critics(runs) == {"sac"}
+    assert report.action_dims(runs.assign(act_dim=7), [TASK]) == {TASK: 7}  # the task's env is not built for it
+    with pytest.warns(UserWarning, match="no action size known for made_up-task"):
+        assert report.action_dims(runs.assign(act_dim=None), [TASK, "made_up-task"]) == {TASK: 1, "made_up-task": None}
+
+
+def test_record_imports_an_outside_agent_only_when_the_user_names_it(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    # The docs' example agent is SAC with one more key: sac's saved policy loads into it.
+    as_an_older_run(store.run_dir(root, "smoke", "sac", TASK, 0), base_agent="my_sac:ScaledEntropySAC")
+    shutil.copy(EXAMPLES / "my_sac.py", tmp_path)  # found in the working directory, once named
+    (tmp_path / "other_agent.py").write_text(AGENT_MODULE.format(cls="Other"))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "my_sac", raising=False)
+    record = ["record", str(root / "smoke"), "--agent", "sac", "--task", TASK, "--out", str(tmp_path / "a.rrd")]
+    assert cli_main(monkeypatch, *record) == 2
+    one_line_error(capsys, "--agent-code my_sac:ScaledEntropySAC")
+    assert "my_sac" not in sys.modules
+    assert cli_main(monkeypatch, *record, "--agent-code", "other_agent:Other") == 2
+    err = capsys.readouterr().err
+    assert "harness: importing user code for agent other_agent:Other (--agent-code)\n" in err
+    assert "harness: error:" in err and "allow it with --agent-code my_sac:ScaledEntropySAC" in err
+    assert cli_main(monkeypatch, *record, "--agent-code", "my_sac:ScaledEntropySAC") == 0
+    assert "importing user code for agent my_sac:ScaledEntropySAC" in capsys.readouterr().err
+    assert (tmp_path / "a.rrd").stat().st_size > 0
+    assert cli_main(monkeypatch, *record, "--agent-code", "sac") == 2
+    one_line_error(capsys, "a built-in agent needs no --agent-code")
+
+
+# -- issue 40, cause 7: what `run` accepts, every other command reads back ------------------------
+
+@pytest.mark.parametrize("module, cls", [("_private", "Agent"), ("evilagents", "Агент")])
+def test_an_agent_whose_name_cannot_name_a_run_folder_is_refused_at_planning(tmp_path, monkeypatch, capsys, module,
+                                                                               cls):
+    (tmp_path / f"{module}.py").write_text(AGENT_MODULE.format(cls=cls))
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, *run_with(agents=f"{module}:{cls}"), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    one_line_error(capsys, f"{module}.{cls}/{TASK}/seed=0 cannot name a run folder", "ASCII")
+    assert not (tmp_path / "out").exists()
+
+
+def test_every_task_and_agent_run_accepts_names_a_run_folder(tmp_path):
+    from harness import registry
+    from harness.env import TASKS
+
+    for agent in registry.names():
+        for task in TASKS:
+            assert store.run_id(store.run_dir(tmp_path, "s", agent, task, 3)) == (agent, task, 3)
+
+
+def test_a_run_of_a_task_with_capitals_reads_back_in_every_command(tmp_path, monkeypatch, capsys):
+    task = "humanoid_CMU-stand"
+    tiny = ["--set", "episode_steps=20", "--set", "eval_every=20", "--set", "init_steps=10", "--set", "batch_size=8",
+            "--set", "hidden=16", "--set", "eval_episodes=1", "--set", "value_episodes=0", "--set", "record=false"]
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", "sac", "--tasks", task, "--seeds", "1",
+                    "--steps", "40", *tiny, "--out", str(tmp_path)) == 0
+    folder = str(tmp_path / "smoke")
+    for args in (["status", folder], ["report", folder, "--out", str(tmp_path / "r"), "--reps", "20"],
+                 ["export", folder, str(tmp_path / "e")],
+                 ["record", folder, "--agent", "sac", "--task", task, "--out", str(tmp_path / "a.rrd")]):
+        assert cli_main(monkeypatch, *args) == 0, capsys.readouterr().err
+    assert "not a run folder" not in capsys.readouterr().err
+    assert store.run_id(next((tmp_path / "e").glob("runs/*/*/*"))) == ("sac", task, 0)
+
+
+def test_a_report_draws_an_agent_whose_q_value_is_nan(trained, tmp_path, monkeypatch):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    for kind in ("evals", "values"):  # what the loop writes of an agent whose q_value is NaN
+        rows = pd.read_parquet(run / f"{kind}.parquet").assign(q_initial=float("nan"))
+        store.write_rows(run / f"{kind}.parquet", rows.to_dict("records"), store.SCHEMAS[kind])
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r"), "--reps", "20") == 0
+    assert (tmp_path / "r" / "figures" / "overestimation.png").exists()
+
+
+
+# -- issue 40, cause 10: outside agents that misbehave --------------------------------------------
+
+@pytest.mark.parametrize("name, source, said", [
+    ("broken_syntax:Agent", "class Agent(:\n", "cannot import broken_syntax: SyntaxError: "),
+    ("raises_at_import:Agent", "raise RuntimeError('no GPU here')\n", "cannot import raises_at_import: "
+                                                                       "RuntimeError: no GPU here"),
+    ("..rel:Agent", None, "cannot import ..rel: TypeError: "),
+])
+def test_an_outside_agent_that_fails_to_import_is_one_line(tmp_path, monkeypatch, capsys, name, source, said):
+    if source is not None:
+        (tmp_path / f"{name.partition(':')[0]}.py").write_text(source)
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", name, "--out", str(tmp_path / "out")) == 2
+    one_line_error(capsys, f"agent {name!r}: {said}")
+    assert not (tmp_path / "out").exists()
+
+
+POISONED = '''import torch
+
+from agents import sac
+
+
+class Poisoned(sac.SAC):
+    """SAC whose actor's weights turn NaN at its first update"""
+
+    PARAMS = sac.PARAMS
+
+    def update(self, batch):
+        with torch.no_grad():
+            self.actor.net[0].weight.fill_(float("nan"))
+        return super().update(batch)
+'''
+
+
+def test_run_exits_1_and_names_the_runs_when_every_seed_diverged(tmp_path, monkeypatch, capsys):
+    (tmp_path / "poisoned.py").write_text(POISONED)
+    monkeypatch.chdir(tmp_path)
+    args = run_with(agents="poisoned:Poisoned", seeds="2")
+    assert cli_main(monkeypatch, *args, "--out", str(tmp_path / "out")) == 1
+    out = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
+    assert (f"2 run(s) failed: poisoned.Poisoned/{TASK}/seed=0, poisoned.Poisoned/{TASK}/seed=1" in out), out
+    for seed in (0, 1):
+        assert runstate.state(store.run_dir(tmp_path / "out", "smoke", "poisoned.Poisoned", TASK, seed)) == "failed"
+
+
+STUCK = '''import threading
+
+from agents import sac
+
+
+class Stuck(sac.SAC):
+    """SAC whose update stops returning at its 150th call"""
+
+    PARAMS = sac.PARAMS
+    calls = 0
+
+    def update(self, batch):
+        Stuck.calls += 1
+        if Stuck.calls >= 150:
+            threading.Event().wait()
+        return super().update(batch)
+'''
+
+
+@pytest.mark.slow
+def test_the_first_ctrl_c_stops_a_run_whose_update_never_returns(tmp_path):
+    (tmp_path / "stuck.py").write_text(STUCK)
+    # A grace of 3 s instead of a minute, set in the driver, which decides when a group is stuck.
+    command = [sys.executable, "-c", "import harness.scheduler as s; s.STOP_GRACE_S = 3.0; "
+               "from harness.cli import main; main()",
+               *run_with(agents="stuck:Stuck", steps="1000"), "--workers", "1", "--out", str(tmp_path / "out")]
+    proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    run = store.run_dir(tmp_path / "out", "smoke", "stuck.Stuck", TASK, 0)
+    try:
+        deadline = time.time() + 300
+        while (store.read_json(run / "status.json") or {}).get("step") != 200:  # checkpointed at 200
+            assert proc.poll() is None and time.time() < deadline, proc.stdout.read() if proc.poll() else "slow"
+            time.sleep(0.2)
+        time.sleep(3)  # update 150 comes at step 250: stuck by now
+        os.killpg(proc.pid, signal.SIGINT)  # one Ctrl-C
+        output, _ = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, output
+    assert "Traceback" not in output and "abandoned" in output, output
+    status = store.read_json(run / "status.json")
+    assert (status["state"], status["step"]) == ("pending", 200), status
+    assert not (run / lock.NAME).exists()
+    assert store.group_checkpoints(tmp_path / "out", "smoke", "stuck.Stuck", TASK)
