@@ -8,7 +8,8 @@ checkpoint as `<name>.prev` until the new one is complete; a torn or corrupt che
 its checksum and the previous one is used, with a warning.
 
 Loading uses `torch.load(weights_only=True)` and reads `.npy` files of plain dtypes only: a
-checkpoint from someone else's results folder holds tensors and plain data, never code.
+checkpoint from someone else's results folder holds tensors and plain data, never code. Its
+files are read only where they are plain files (`untrusted.open_plain`).
 """
 
 import hashlib
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from harness import untrusted
 from harness.store import atomic_write
 
 HEADER = 64  # hex digits of the SHA-256 of a single-file checkpoint's payload
@@ -57,7 +59,7 @@ def restore(parts: dict[str, object], state: dict) -> None:
 
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
+    with untrusted.open_plain(path) as f:
         for block in iter(lambda: f.read(1 << 22), b""):
             digest.update(block)
     return digest.hexdigest()
@@ -101,7 +103,7 @@ class NpyFile:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        with open(path, "rb") as f:
+        with untrusted.open_plain(path) as f:
             version = np.lib.format.read_magic(f)
             read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             self.shape, fortran, self.dtype = read_header(f)
@@ -114,7 +116,7 @@ class NpyFile:
         if out.shape != self.shape[1:] or out.dtype != self.dtype or not out.flags.c_contiguous:
             raise ValueError(f"{self.path.name}: lane of shape {self.shape[1:]} {self.dtype} does not fit "
                              f"{out.shape} {out.dtype}")
-        with open(self.path, "rb") as f:
+        with untrusted.open_plain(self.path) as f:
             f.seek(self.offset + lane * out.nbytes)
             if f.readinto(memoryview(out).cast("B")) != out.nbytes:
                 raise ValueError(f"{self.path.name} is shorter than its header says")
@@ -124,7 +126,9 @@ def _read(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
     if not path.is_dir():
         return None
     try:
-        digests = json.loads((path / MANIFEST).read_text())
+        digests = untrusted.load_json(path / MANIFEST)
+        if not isinstance(digests, dict):
+            raise ValueError(f"{MANIFEST} is not an object")
         files = {p.name for p in path.iterdir()} - {MANIFEST}
         if files != set(digests) or any(_sha256(path / f) != d for f, d in digests.items()):
             raise ValueError("checksum mismatch")
@@ -132,7 +136,8 @@ def _read(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
         warnings.warn(f"checkpoint {path} is corrupt or incomplete ({e}); ignoring it", stacklevel=3)
         return None
     try:
-        state = torch.load(path / "state.pt", weights_only=True)
+        with untrusted.open_plain(path / "state.pt") as f:
+            state = torch.load(f, weights_only=True)
         arrays = {f.removesuffix(".npy"): NpyFile(path / f) for f in digests if f.endswith(".npy")}
     except (pickle.UnpicklingError, ValueError) as e:
         warnings.warn(f"checkpoint {path} holds more than weights and plain data; refusing it: {e}", stacklevel=3)
@@ -172,8 +177,11 @@ def write_file(path: Path, state: dict) -> None:
 def read_file(path: Path) -> dict | None:
     """A single-file checkpoint, or None (with a warning) if it is missing, corrupt or holds code."""
     try:
-        blob = path.read_bytes()
+        blob = untrusted.read(path, untrusted.DATA_LIMIT)
     except FileNotFoundError:
+        return None
+    except untrusted.Refused as e:
+        warnings.warn(f"{e}; ignoring it", stacklevel=2)
         return None
     digest, payload = blob[:HEADER], blob[HEADER:]
     if hashlib.sha256(payload).hexdigest().encode() != digest:

@@ -12,7 +12,10 @@ import socket
 import time
 from pathlib import Path
 
+from harness import untrusted
+
 STALE_S = 60.0
+MAX_PID = 1 << 22  # Linux's pid_max cannot exceed it
 NAME = "lock.json"
 GUARD = ".lock.guard"  # flocked while a process checks and takes the lock
 
@@ -34,12 +37,14 @@ def _alive(pid: int) -> bool:
 def _owner(path: Path) -> tuple[dict, float] | None:
     """The lock file's owner and age in seconds; None if there is none or it is not a lock."""
     try:
-        owner = json.loads(path.read_text())
+        owner = untrusted.load_json(path)
         age = time.time() - path.stat().st_mtime
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+    except (OSError, ValueError):
         return None
-    if not (isinstance(owner, dict) and isinstance(owner.get("host"), str) and isinstance(owner.get("pid"), int)):
-        return None  # names no process that could be alive: as good as stale
+    if not (isinstance(owner, dict) and isinstance(owner.get("host"), str) and isinstance(owner.get("pid"), int)
+            and not isinstance(owner["pid"], bool) and 0 < owner["pid"] <= MAX_PID):
+        # Names no process that could be alive (os.kill takes 0 and -1 for groups of them): as good as stale.
+        return None
     return owner, age
 
 

@@ -28,6 +28,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from harness import untrusted
 from harness.errors import UserError
 
 KEYS = [("agent", pa.string()), ("task", pa.string()), ("seed", pa.int64())]
@@ -137,35 +138,90 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def read_json(path: Path) -> dict | None:
-    """A JSON object from a file, or None where the file is missing, unreadable or not an object."""
+    """A JSON object from a file, or None where the file is missing, unreadable, refused (see
+    `untrusted`) or not an object."""
     try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        data = untrusted.load_json(path)
+    except (OSError, ValueError):
         return None
     return data if isinstance(data, dict) else None
 
 
 CONFIG_TYPES = {"suite": str, "agent": str, "base_agent": str, "overrides": dict, "task": str, "seed": int,
-                "config": dict, "config_hash": str, "starts": list, "group_seeds": list, "protocol": dict}
+                "config": dict, "config_hash": str, "starts": list, "group_seeds": list, "protocol": dict,
+                "git_commit": str, "device": str, "versions": dict}
+START_TYPES = {"step": int, "time": str, "git_commit": str, "machine": dict, "torch_threads": int}
+MACHINE_TYPES = {"host": str, "cpu": str, "cores": int}
+PROTOCOL_TYPES = {"eval_episodes": int, "eval_every": int, "eval_action": str, "random_streams": str, "steps": str,
+                  "time_limit": str, "value_episodes": str}
+
+
+def whole(value: object) -> bool:
+    """Whether `value` is a whole number >= 0 (a step, a seed, a count), and not a bool."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def wrong_type(record: dict, types: dict[str, type], where: str = "") -> str | None:
+    """The first of `types`' keys whose value in `record` is not of its type (int: `whole`), said in
+    a few words; None (or no key) stands for unknown."""
+    for key, kind in types.items():
+        value = record.get(key)
+        if value is None:
+            continue
+        if kind is int and not whole(value):
+            return f"{where}{key} must be int >= 0, got {value!r}"
+        if not isinstance(value, kind):
+            return f"{where}{key} must be {kind.__name__}, got {value!r}"
+    return None
+
+
+def config_problem(meta: dict) -> str | None:
+    """What in a config.json the harness does not write, or None: a top-level value of the wrong type,
+    no `config`, a loop setting of the wrong type or out of its range, a start or protocol that is not
+    a record of them. Reports and resumes read these; an agent's own settings are its code's to check."""
+    from harness.config import LOOP_PARAMS, coerce  # brings torch: here, not for every command
+
+    if "config" not in meta:
+        return "no 'config'"
+    problem = wrong_type(meta, CONFIG_TYPES)
+    if problem is not None:
+        return problem
+    for key, param in LOOP_PARAMS.items():
+        # The seeding scheme of another harness version is a true record of how its run was seeded.
+        if key in meta["config"] and key != "seeding":
+            try:
+                coerce(key, meta["config"][key], param, f"config.{key}")
+            except UserError as e:
+                return str(e)
+    if not all(isinstance(s, dict) for s in meta.get("starts", [])):
+        return "starts must be a list of objects"
+    for i, start in enumerate(meta.get("starts", [])):
+        problem = wrong_type(start, START_TYPES, f"starts[{i}].") or wrong_type(start.get("machine") or {},
+                                                                               MACHINE_TYPES, f"starts[{i}].machine.")
+        if problem is not None:
+            return problem
+    if not all(whole(seed) for seed in meta.get("group_seeds", [])):
+        return f"group_seeds must be whole numbers, got {meta['group_seeds']!r}"
+    return wrong_type(meta.get("protocol", {}), PROTOCOL_TYPES, "protocol.")
 
 
 def read_config(run: Path) -> dict | None:
     """A run's config.json, or None where there is none; a UserError naming the file where it is
-    not what the harness writes (wrong types, no `config`)."""
+    refused (see `untrusted`) or not what the harness writes (`config_problem`)."""
     path = Path(run) / "config.json"
     if not path.exists():
         return None
-    meta = read_json(path)
-    if meta is None:
+    try:
+        meta = untrusted.load_json(path)
+    except untrusted.Refused as e:
+        raise UserError(str(e)) from None
+    except (OSError, ValueError):
+        meta = None
+    if not isinstance(meta, dict):
         raise UserError(f"{path}: not a readable JSON object")
-    if "config" not in meta:
-        raise UserError(f"{path}: no 'config'")
-    for key, kind in CONFIG_TYPES.items():
-        value = meta.get(key)
-        if value is not None and (not isinstance(value, kind) or (kind is int and isinstance(value, bool))):
-            raise UserError(f"{path}: {key} must be {kind.__name__}, got {value!r}"[:300])
-    if not all(isinstance(s, dict) for s in meta.get("starts", [])):
-        raise UserError(f"{path}: starts must be a list of objects")
+    problem = config_problem(meta)
+    if problem is not None:
+        raise UserError(f"{path}: {problem}"[:300])
     return meta
 
 
@@ -301,7 +357,7 @@ def impossible_values(frame: pd.DataFrame) -> str | None:
     def count(n: int, what: str) -> str:
         return f"{n} {what}{'s' if n > 1 else ''}"
 
-    returns = int((~pd.to_numeric(frame["return"], errors="coerce").map(math.isfinite)).sum())  # text too
+    returns = int((~frame["return"].map(math.isfinite)).sum())
     if returns:
         return count(returns, "return") + " not a finite number"
     numbers = frame.select_dtypes("number")
@@ -312,11 +368,49 @@ def impossible_values(frame: pd.DataFrame) -> str | None:
     return count(cold, "temperature") + " not above 0" if cold else None
 
 
+IDENTIFYING = ("agent", "task", "seed", "step", "episode")  # columns no row of ours leaves empty
+
+
+def schema_problem(table: pa.Table, schema: pa.Schema) -> str | None:
+    """What keeps a table from being read as `schema`, or None: a missing column, one of another
+    kind (text where a number goes; any width of integer or float is read as the schema's), or an
+    empty value in a column that identifies a row."""
+    missing = [f.name for f in schema if f.name not in table.column_names]
+    if missing:
+        return f"no column {', '.join(missing)}"
+    for field in schema:
+        kind = table.schema.field(field.name).type
+        fits = (kind == field.type or pa.types.is_null(kind)
+                or (pa.types.is_integer(field.type) and pa.types.is_integer(kind))
+                or (pa.types.is_floating(field.type) and (pa.types.is_floating(kind) or pa.types.is_integer(kind)))
+                or (pa.types.is_string(field.type) and pa.types.is_large_string(kind)))
+        if not fits:
+            return f"column {field.name} is {kind}, not {field.type}"
+        if field.name in IDENTIFYING and table[field.name].null_count:
+            return f"column {field.name} has empty values"
+    return None
+
+
+def read_rows(path: Path, schema: pa.Schema) -> pd.DataFrame:
+    """A parquet file's rows in exactly `schema`'s columns and types; a ValueError naming the file
+    where it is refused (see `untrusted`), unreadable or not of the schema (`schema_problem`)."""
+    try:
+        table = untrusted.load_parquet(path)
+        problem = schema_problem(table, schema)
+        rows = None if problem else table.select(schema.names).cast(schema).to_pandas()
+    except (OSError, pa.ArrowException) as e:  # an integer too wide for int64 fails the cast
+        raise ValueError(f"{path}: unreadable parquet ({str(e).splitlines()[0]})") from None
+    if problem:
+        raise ValueError(f"{path}: {problem}")
+    return rows
+
+
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
     """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame.
 
-    A file that cannot be read, or lacks the schema's columns, is left out with a one-line
-    warning naming it: one broken run must not cost a report over a hundred.
+    A file that cannot be read or is not of its schema (`read_rows`), or holds another run's rows or
+    values no run writes, is left out with a one-line warning naming it: one broken run must not
+    cost a report over a hundred.
     """
     schema = SCHEMAS[kind]
     frames = []
@@ -325,19 +419,14 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if not path.exists():
             continue
         try:
-            frame = pq.read_table(path).to_pandas()
-        except (OSError, pa.ArrowException) as e:
-            warnings.warn(f"{path}: unreadable parquet ({str(e).splitlines()[0]}); left out", stacklevel=2)
-            continue
-        missing = [f.name for f in schema if f.name not in frame.columns]
-        if missing:
-            warnings.warn(f"{path}: no column {', '.join(missing)}; left out", stacklevel=2)
+            frame = read_rows(path, schema)
+        except ValueError as e:
+            warnings.warn(f"{e}; left out", stacklevel=2)
             continue
         agent, task, seed = run_id(run)
         if len(frame) and not ((frame["agent"] == agent) & (frame["task"] == task) & (frame["seed"] == seed)).all():
             warnings.warn(f"{path}: rows of another run than {agent}/{task}/seed={seed}; left out", stacklevel=2)
             continue
-        frame = frame[schema.names]
         problem = impossible_values(frame)
         if problem:
             warnings.warn(f"{path}: {problem}; left out", stacklevel=2)

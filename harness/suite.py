@@ -27,7 +27,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness import registry
+from harness import registry, untrusted
 from harness.config import resolve
 from harness.env import TASKS
 from harness.errors import UserError, unknown
@@ -191,7 +191,9 @@ def load(name_or_path: str) -> Suite:
         raise UserError(f"{path.name}: a suite's file name is its results folder's name, so it must be letters, "
                         "digits, '-', '_' or '.' and start with a letter or digit")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = untrusted.load_toml(path)
+    except untrusted.Refused as e:
+        raise UserError(str(e)) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UserError(f"{path}: not valid TOML: {e}") from None
     for key in raw:

@@ -5,12 +5,18 @@ traceback. Grouped by class, as the red-team pass that found them."""
 import json
 import multiprocessing as mp
 import os
+import re
 import resource
 import shutil
 import signal
+import socket
 import subprocess
+from contextlib import contextmanager
+from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from conftest import cli_main, harness_cmd
@@ -332,3 +338,178 @@ def test_a_leftover_checkpoint_of_a_done_group_is_removed_by_the_next_run(traine
     assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 0
     assert "left behind by a group whose runs are done" in capsys.readouterr().out
     assert not torn.exists()
+
+
+# -- issue 40, cause 4: files that are not plain files, and sizes ----------------------------------
+
+class Hung(BaseException):
+    """Raised by an alarm in a command that blocks; a BaseException, so no handler of the harness takes it."""
+
+
+@contextmanager
+def no_hang(seconds: int = 120):
+    def alarm(signum, frame):
+        raise Hung(f"still blocked after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.mark.parametrize("name", ["config.json", "status.json", "evals.parquet"])
+def test_a_fifo_in_a_run_folder_blocks_neither_status_nor_report(trained, tmp_path, monkeypatch, capsys, name):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / name).unlink()
+    os.mkfifo(run / name)
+    with no_hang():
+        assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
+        assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    if name == "status.json":
+        assert "unknown" in captured.out
+    else:
+        assert "is a FIFO, not a plain file" in captured.err
+
+
+def test_a_fifo_as_a_lock_or_a_checkpoint_file_blocks_nothing(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    os.mkfifo(run / lock.NAME)
+    path = tmp_path / "checkpoint"
+    checkpoint.save(path, {"step": 1}, {})
+    (path / "state.pt").unlink()
+    os.mkfifo(path / "state.pt")
+    with no_hang():
+        assert lock.holder(run) is None
+        with pytest.warns(UserWarning, match="is a FIFO, not a plain file"):
+            assert checkpoint.load(path) is None
+
+
+def limit_memory() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+
+
+@pytest.mark.parametrize("name, args, code", [
+    ("status.json", ["status"], 0),
+    ("config.json", ["run", "--suite", "smoke", "--agents", "sac", "--tasks", TASK, "--seeds", "1", "--dry-run"], 2),
+])
+def test_a_file_too_large_to_read_is_refused_before_it_is_read(trained, tmp_path, name, args, code):
+    root = copy_of(trained, tmp_path)
+    with open(store.run_dir(root, "smoke", "sac", TASK, 0) / name, "wb") as f:
+        f.truncate(16 << 30)  # sparse: no disk, but 16 GiB to read
+    where = ["--out", str(root)] if args[0] == "run" else [str(root / "smoke")]
+    # A process of its own, whose memory is limited: reading the file whole must fail, not take the machine.
+    done = subprocess.run(harness_cmd(*args, *where), capture_output=True, text=True, timeout=300,
+                          preexec_fn=limit_memory)
+    assert done.returncode == code, done.stderr[-2000:]
+    assert "Traceback" not in done.stderr
+    if code == 2:
+        assert "17,179,869,184 bytes, more than the" in done.stderr
+
+
+DEEP_JSON = "[" * 100_000 + "]" * 100_000
+
+
+@pytest.mark.parametrize("name", ["status.json", "config.json", "lock.json"])
+def test_json_nested_100k_deep_is_refused_in_one_line(trained, tmp_path, monkeypatch, capsys, name):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    if name == "lock.json":  # a lock is read where a run says it is running
+        (run / "status.json").write_text('{"state": "running", "step": 0}')
+    (run / name).write_text('{"a": ' + DEEP_JSON + "}")
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    assert {"status.json": "unknown", "config.json": "done", "lock.json": "interrupted"}[name] in captured.out
+    if name == "config.json":
+        assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 2
+        one_line_error(capsys, "config.json is nested deeper than 32 levels", "--force")
+
+
+@pytest.mark.parametrize("text", [
+    "agents = " + "[" * 100_000 + "]" * 100_000,
+    "x = " + "{a = " * 100_000 + "}" * 100_000,
+    "[settings" + ".a" * 100_000 + "]",
+])
+def test_a_suite_nested_100k_deep_is_refused_in_one_line(tmp_path, monkeypatch, capsys, text):
+    path = tmp_path / "deep.toml"
+    path.write_text(text + "\n")
+    with no_hang(20):
+        assert cli_main(monkeypatch, "run", "--suite", str(path), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    one_line_error(capsys, "deep.toml")
+
+
+# -- issue 40, cause 5: foreign values in files the harness reads ----------------------------------
+
+def two_runs(trained, tmp_path) -> Path:
+    """A copy of `trained` with a second run, seed 1, a copy of seed 0's."""
+    root = copy_of(trained, tmp_path)
+    second = store.run_dir(root, "smoke", "sac", TASK, 1)
+    shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
+    for kind, schema in store.SCHEMAS.items():
+        rows = pd.read_parquet(second / f"{kind}.parquet").assign(seed=1)
+        store.write_rows(second / f"{kind}.parquet", rows.to_dict("records"), schema)
+    return root
+
+
+@pytest.mark.parametrize("column", ["return", "step", "wall_time_s", "q_initial"])
+def test_a_parquet_column_of_another_type_leaves_its_run_out_with_a_warning(trained, tmp_path, monkeypatch, capsys,
+                                                                          column):
+    root = two_runs(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    table = pq.read_table(path)
+    texts = pa.array([str(v) for v in table[column].to_pylist()], pa.string())
+    pq.write_table(table.set_column(table.schema.get_field_index(column), column, texts), path)
+    with pytest.warns(UserWarning, match=f"evals.parquet: column {column} is string, not"):
+        rows = store.load(root / "smoke", "evals")
+    assert set(rows["seed"]) == {1}
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    assert "left out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key, value, said", [
+    ("steps", "Infinity", "steps must be int, got inf"),
+    ("steps", '"lots"', "steps must be int, got 'lots'"),
+    ("steps", "[1]", "steps must be int, got [1]"),
+    ("eval_episodes", "0", "eval_episodes must be in [1, 1,000], got 0"),
+    ("action_repeat", '"<img src=x>"', "action_repeat must be int"),
+    ("precision", '"fp64"', "precision must be one of auto, fp32, bf16, got 'fp64'"),
+])
+def test_a_config_of_foreign_values_is_shown_without_its_configuration(trained, tmp_path, monkeypatch, capsys, key,
+                                                                       value, said):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "config.json"
+    meta = json.loads(path.read_text())
+    meta["config"][key] = "PLACEHOLDER"
+    path.write_text(json.dumps(meta).replace('"PLACEHOLDER"', value))
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    err = capsys.readouterr().err
+    assert f"config.json: config.{key}: {said}" in err and "shown without its configuration" in err
+
+
+@pytest.mark.parametrize("starts", [[{"step": "ten"}], [{"step": 0, "machine": "a box"}], [{"step": 0, "time": 5}]])
+def test_a_config_with_foreign_starts_is_shown_without_its_configuration(trained, tmp_path, monkeypatch, capsys,
+                                                                         starts):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "config.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "starts": starts}))
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    err = capsys.readouterr().err
+    assert "config.json: starts[0]" in err and "shown without its configuration" in err
+
+
+@pytest.mark.parametrize("pid", [10**20, -1, 0, True])
+def test_a_lock_naming_no_possible_process_is_taken_over(tmp_path, pid):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / lock.NAME).write_text(json.dumps({"host": socket.gethostname(), "pid": pid, "started": 0}))
+    assert lock.holder(run) is None
+    assert lock.acquire(run) is None
+    assert json.loads((run / lock.NAME).read_text())["pid"] == os.getpid()
+
