@@ -9,7 +9,8 @@ its checksum and the previous one is used, with a warning.
 
 Loading uses `torch.load(weights_only=True)` and reads `.npy` files of plain dtypes only: a
 checkpoint from someone else's results folder holds tensors and plain data, never code. Its
-files are read only where they are plain files (`untrusted.open_plain`).
+files are read only where they are plain files (`untrusted.open_plain`); whatever stands where
+a checkpoint folder goes and is not one is replaced by the next save.
 """
 
 import hashlib
@@ -45,16 +46,34 @@ def capture(parts: dict[str, object]) -> dict:
 
 
 def restore(parts: dict[str, object], state: dict) -> None:
-    """Inverse of `capture`, in place, so references held elsewhere stay valid."""
+    """Inverse of `capture`, in place, so references held elsewhere stay valid. A ValueError or
+    RuntimeError where `state` is of other shapes than `parts`: a tensor would broadcast, a list of
+    generators restore in part, an optimizer take moments of the wrong size without a word."""
     for name, part in parts.items():
+        saved = state[name]
         if isinstance(part, torch.Tensor):
+            if not isinstance(saved, torch.Tensor) or saved.shape != part.shape:
+                raise ValueError(f"{name} has shape {tuple(getattr(saved, 'shape', ()))}, not {tuple(part.shape)}")
             with torch.no_grad():
-                part.copy_(state[name])
+                part.copy_(saved)
         elif isinstance(part, list):
-            for g, s in zip(part, state[name]):
+            if len(saved) != len(part):
+                raise ValueError(f"{name} holds {len(saved)} generator states for {len(part)}")
+            for g, s in zip(part, saved):
                 g.set_state(s)
         else:
-            part.load_state_dict(state[name])
+            part.load_state_dict(saved)
+            if isinstance(part, torch.optim.Optimizer):
+                _check_moments(name, part)
+
+
+def _check_moments(name: str, optimizer: torch.optim.Optimizer) -> None:
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            for key, value in optimizer.state.get(param, {}).items():
+                if isinstance(value, torch.Tensor) and value.dim() and value.shape != param.shape:
+                    raise ValueError(f"{name}: {key} has shape {tuple(value.shape)}, its parameter "
+                                     f"{tuple(param.shape)}")
 
 
 def _sha256(path: Path) -> str:
@@ -74,10 +93,22 @@ def _siblings(path: Path) -> tuple[Path, Path]:
     return path.with_name(path.name + ".new"), path.with_name(path.name + ".prev")
 
 
+def _is_folder(path: Path) -> bool:
+    return path.is_dir() and not path.is_symlink()
+
+
+def _discard(path: Path) -> None:
+    """Remove a checkpoint folder, or whatever else stands in its place (a link itself, not its target)."""
+    if _is_folder(path):
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
 def save(path: Path, state: dict, arrays: dict[str, torch.Tensor]) -> None:
     """Write a group checkpoint folder at `path`; the previous one becomes `<path>.prev`."""
     new, prev = _siblings(path)
-    shutil.rmtree(new, ignore_errors=True)
+    _discard(new)
     new.mkdir(parents=True)
     buffer = io.BytesIO()  # serialised in memory (no replay in it: small), so a full disk is an OSError
     torch.save(state, buffer)
@@ -90,9 +121,11 @@ def save(path: Path, state: dict, arrays: dict[str, torch.Tensor]) -> None:
         digests[f.name] = _sha256(f)
     # The manifest is written last: a folder without one was never finished.
     atomic_write(new / MANIFEST, lambda tmp: Path(tmp).write_text(json.dumps(digests, indent=1)))
-    shutil.rmtree(prev, ignore_errors=True)
-    if path.exists():
+    _discard(prev)
+    if _is_folder(path):
         os.replace(path, prev)
+    else:
+        _discard(path)
     os.replace(new, path)
 
 
@@ -123,7 +156,10 @@ class NpyFile:
 
 
 def _read(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
-    if not path.is_dir():
+    if not path.exists():
+        return None
+    if not _is_folder(path):
+        warnings.warn(f"checkpoint {path} is not a folder; ignoring it", stacklevel=3)
         return None
     try:
         digests = untrusted.load_json(path / MANIFEST)
@@ -157,7 +193,7 @@ def load(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
 
 def remove(path: Path) -> None:
     for p in (path, *_siblings(path)):
-        shutil.rmtree(p, ignore_errors=True)
+        _discard(p)
 
 
 def write_file(path: Path, state: dict) -> None:

@@ -6,6 +6,7 @@ step counts and checkpoints only between episodes, so a resumed run takes exactl
 an uninterrupted one.
 """
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -13,6 +14,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import torch
 
 from agents import AgentSpec
@@ -204,6 +206,32 @@ class EpisodeStats:
         return row
 
 
+def check_rows(rows: object, kind: str, spec: GroupSpec, seed: int, step: int) -> None:
+    """Raise a ValueError where a checkpoint's `kind` rows (evals, train, values) of one seed are not
+    that run's rows at steps 0..`step` in order, or differ from those its parquet file holds up to `step`."""
+    schema, where = store.SCHEMAS[kind], f"{kind} of seed {seed}"
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise ValueError(f"{where} must be a list of rows")
+    try:
+        frame = pa.Table.from_pylist([{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema).to_pandas()
+    except pa.ArrowException as e:
+        raise ValueError(f"{where}: {str(e).splitlines()[0]}") from None
+    if not ((frame["agent"] == spec.agent) & (frame["task"] == spec.task) & (frame["seed"] == seed)).all():
+        raise ValueError(f"{where} hold a row of another run")
+    if not (frame["step"].between(0, step).all() and frame["step"].is_monotonic_increasing):
+        raise ValueError(f"{where} are not in order of steps up to {step}")
+    path = spec.run_dir(seed) / f"{kind}.parquet"
+    if not path.exists():
+        return
+    try:
+        stored = store.read_rows(path, schema)
+    except ValueError:
+        return  # the resume writes it anew from the checkpoint
+    stored = stored[stored["step"] <= step].reset_index(drop=True)
+    if not stored.equals(frame.iloc[:len(stored)].reset_index(drop=True)):
+        raise ValueError(f"{where} disagree with {path.name}")
+
+
 class RunGroup:
     """The state of a training run group, with everything a checkpoint needs in one place."""
 
@@ -265,14 +293,25 @@ class RunGroup:
         }, self.replay.arrays())
 
     def load_checkpoint(self) -> bool:
+        """Take the state of the group's checkpoint, where it has one of this configuration (of another,
+        it says so and starts afresh); a ValueError, or another error `train_group` catches, where
+        the checkpoint's content disagrees with the group (`check_saved`, and the shapes restoring checks)."""
         found = checkpoint.load(self.spec.checkpoint_path)
-        if found is None or found[0]["config_hash"] != self.hash:
+        if found is None:
             return False
         saved, arrays = found
+        if not isinstance(saved, dict):
+            raise ValueError(f"its state is a {type(saved).__name__}, not a dict")
+        if saved.get("config_hash") != self.hash:
+            self.report(Progress(self.spec.name, 0, self.cfg["steps"], 0.0, event=f"warning: checkpoint "
+                                 f"{self.spec.checkpoint_path} is of another configuration than this group's; "
+                                 "ignoring it and starting from step 0"))
+            return False
         if saved.get("format") != CHECKPOINT_FORMAT:
             raise UserError(f"{self.spec.checkpoint_path} was written by an older harness (checkpoint format "
                             f"{saved.get('format', 1)}, this one reads {CHECKPOINT_FORMAT}); resume it with the commit "
                             "named in its runs' config.json, or use --force to start over")
+        self.check_saved(saved)
         checkpoint.restore(self.agent.parts(), saved["agent"])
         self.replay.load(saved["replay"], arrays)
         for g, s in zip(self.explore_gens, saved["explore_gens"]):
@@ -289,6 +328,36 @@ class RunGroup:
         self.evals, self.train, self.failed = saved["evals"], saved["train"], saved["failed"]
         self.values = saved["values"]
         return True
+
+    def check_saved(self, saved: dict) -> None:
+        """Raise a ValueError saying where a checkpoint's plain data disagrees with this group: a step
+        outside 0..steps, or other than where every live seed's last training episode ended; per-seed
+        state for another number of seeds; rows of another run, out of order, or other than its runs'
+        parquet files hold up to that step (those files lag the checkpoint at most, never differ)."""
+        n, steps, step = self.n, self.cfg["steps"], saved.get("step")
+        if not store.whole(step) or step > steps:
+            raise ValueError(f"step {step!r} is outside 0..{steps}")
+        per_seed = {"episodes": n, "evals": n, "train": n, "values": n, "explore_gens": n, "env_rng": n,
+                    "eval_env_rng": n, "value_env_rng": len(self.value_envs), "value_noise": len(self.value_noise)}
+        for key, length in per_seed.items():
+            if not isinstance(saved.get(key), list) or len(saved[key]) != length:
+                raise ValueError(f"{key} must be a list of {length}, one per seed")
+        elapsed, failed = saved.get("elapsed"), saved.get("failed")
+        if not isinstance(elapsed, (int, float)) or isinstance(elapsed, bool) or not 0 <= elapsed < math.inf:
+            raise ValueError(f"elapsed must be a number of seconds, got {elapsed!r}")
+        if not isinstance(failed, dict) or not all(
+                store.whole(lane) and lane < n and isinstance(f, dict) and store.whole(f.get("step"))
+                and f["step"] <= step and isinstance(f.get("reason"), str) for lane, f in failed.items()):
+            raise ValueError(f"failed must map seed lanes 0..{n - 1} to a step up to {step} and a reason")
+        for lane, seed in enumerate(self.spec.seeds):
+            for kind in store.SCHEMAS:
+                check_rows(saved[kind][lane], kind, self.spec, seed, step)
+            train, episodes = saved["train"][lane], saved["episodes"][lane]
+            ended = train[-1]["step"] if train else 0
+            if lane not in failed and ended != step:
+                raise ValueError(f"step {step} is not where the last training episode of seed {seed} ended, {ended}")
+            if episodes != len(train):
+                raise ValueError(f"episodes of seed {seed}, {episodes!r}, is not its {len(train)} training episodes")
 
     # -- storage -----------------------------------------------------------------------------
 

@@ -101,12 +101,27 @@ class Replay:
 
     def load(self, state: dict, arrays: dict) -> None:
         """Restore from a checkpoint; `arrays` maps names to `checkpoint.NpyFile`s, read straight into
-        the buffer one seed at a time, so a resume needs no second copy of the replay."""
-        self.pos, self.size = state["pos"], state["size"]
+        the buffer one seed at a time, so a resume needs no second copy of the replay. A ValueError
+        where the checkpoint's counters or arrays do not fit this buffer, which training would
+        otherwise index out of its bounds."""
+        pos, size, cap = state["pos"], state["size"], self.capacity
+        if not (type(pos) is int and type(size) is int and 0 <= size <= cap and 0 <= pos < cap
+                and (size == cap or pos == size)):
+            raise ValueError(f"replay: position {pos!r} and size {size!r} do not fit its capacity {cap}")
+        for key in ("frame_count", "in_episode"):
+            mine, saved = getattr(self, key), state[key]
+            if not isinstance(saved, torch.Tensor) or saved.shape != mine.shape or saved.dtype != mine.dtype:
+                raise ValueError(f"replay: {key} is not {mine.dtype} of shape {tuple(mine.shape)}")
+        if (state["frame_count"] < 0).any():
+            raise ValueError("replay: frame_count below 0")
+        self.pos, self.size = pos, size
         self.frame_count.copy_(state["frame_count"])
         self.in_episode.copy_(state["in_episode"])
         for k, v in self.data.items():
             n = self.frames_written if k == "frames" else self.size
+            shape = (v.shape[0], n, *v.shape[2:])
+            if arrays[f"replay_{k}"].shape != shape:
+                raise ValueError(f"replay: replay_{k} has shape {arrays[f'replay_{k}'].shape}, not {shape}")
             for lane in range(v.shape[0]):
                 dest = v[lane, :n]
                 if dest.device.type == "cpu":
@@ -115,5 +130,9 @@ class Replay:
                     host = np.empty(tuple(dest.shape), dtype=str(dest.dtype).removeprefix("torch."))
                     arrays[f"replay_{k}"].read_lane(lane, host)
                     dest.copy_(torch.from_numpy(host))
+        if not ((self.data["frame"] >= 0) & (self.data["frame"] < self.n_frames)).all():
+            raise ValueError(f"replay: frame indices outside its {self.n_frames} frames")
+        if len(state["generators"]) != len(self.generators):
+            raise ValueError("replay: generators must be one per seed")
         for g, s in zip(self.generators, state["generators"]):
             g.set_state(s)

@@ -2,6 +2,7 @@
 right are refused before anything trains, and broken files are named in one line, never a
 traceback. Grouped by class, as the red-team pass that found them."""
 
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -18,6 +19,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import torch
 
 from conftest import cli_main, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite
@@ -512,4 +514,97 @@ def test_a_lock_naming_no_possible_process_is_taken_over(tmp_path, pid):
     assert lock.holder(run) is None
     assert lock.acquire(run) is None
     assert json.loads((run / lock.NAME).read_text())["pid"] == os.getpid()
+
+
+# -- issue 40, cause 6: checkpoints that pass the checksum but lie ---------------------------------
+
+def stopped(root: Path, **settings) -> GroupSpec:
+    """A sac group of seeds 0 and 1 under `root` stopped at its first checkpoint, step 100, evaluated at step 0."""
+    cfg = suite.load("smoke").config("sac", TASK, {**TINY, **settings})
+    spec = GroupSpec("smoke", "sac", TASK, [0, 1], cfg, root)
+    if not spec.checkpoint_path.exists():
+        assert not train_group(spec, lambda p: None, should_stop=lambda: True)
+    return spec
+
+
+@pytest.fixture(scope="module")
+def stopped_once(tmp_path_factory) -> Path:
+    """The results root of one `stopped` group, to copy."""
+    root = tmp_path_factory.mktemp("stopped")
+    stopped(root)
+    return root
+
+
+def forge(path: Path, change) -> None:
+    """Change a group checkpoint's state.pt and give it a valid checksum again, as a forger would."""
+    state = torch.load(path / "state.pt", weights_only=True)
+    change(state)
+    torch.save(state, path / "state.pt")
+    digests = json.loads((path / checkpoint.MANIFEST).read_text())
+    digests["state.pt"] = hashlib.sha256((path / "state.pt").read_bytes()).hexdigest()
+    (path / checkpoint.MANIFEST).write_text(json.dumps(digests))
+
+
+def resumed(spec: GroupSpec) -> list[str]:
+    """Train `spec` to its end; the events it reported."""
+    events = []
+    assert train_group(spec, lambda p: events.append(p.event))
+    for seed in spec.seeds:
+        st = runstate.read(spec.run_dir(seed))
+        assert (st["state"], st["step"]) == ("done", spec.config["steps"])
+    return [e for e in events if e]
+
+
+def set_in(key: str, value) -> callable:
+    return lambda state: state.__setitem__(key, value)
+
+
+def first_eval(change) -> callable:
+    return lambda state: change(state["evals"][0][0])
+
+
+@pytest.mark.parametrize("change, said", [
+    (set_in("step", 10**12), "step 1000000000000 is outside 0..400"),
+    (set_in("step", -700), "step -700 is outside 0..400"),
+    (set_in("step", 300), "step 300 is not where the last training episode of seed 0 ended, 100"),
+    (lambda s: s.__setitem__("evals", [{0: r} for r in s["evals"][0]] + [[]]), "evals of seed 0 must be a list"),
+    (first_eval(lambda row: row.__setitem__("return", 999.0)), "evals of seed 0 disagree with evals.parquet"),
+    (first_eval(lambda row: row.__setitem__("seed", 7)), "evals of seed 0 hold a row of another run"),
+    (first_eval(lambda row: row.__setitem__("step", "0")), "evals of seed 0"),
+    (set_in("episodes", [1]), "episodes must be a list of 2, one per seed"),
+    (set_in("failed", {5: {"step": 0, "reason": "x"}}), "failed must map seed lanes 0..1"),
+    (lambda s: s["agent"].__setitem__("log_alpha", torch.zeros(1)), "log_alpha has shape (1,), not (2,)"),
+    (lambda s: s["replay"].__setitem__("size", 10**6), "do not fit its capacity 400"),
+    (lambda s: s["replay"].__setitem__("frame_count", torch.zeros(1, dtype=torch.int64)), "replay: frame_count is not"),
+    (lambda s: s.__setitem__("env_rng", s["env_rng"][:1]), "env_rng must be a list of 2, one per seed"),
+])
+def test_a_checkpoint_that_disagrees_with_its_runs_is_skipped_with_a_warning(stopped_once, tmp_path, change, said):
+    shutil.copytree(stopped_once, tmp_path / "results")
+    spec = stopped(tmp_path / "results")
+    forge(spec.checkpoint_path, change)
+    events = resumed(spec)
+    warning = next(e for e in events if "does not hold this group's state" in e)
+    assert said in warning and "starting from step 0" in warning
+    assert not any(e.startswith("resumed at") for e in events)
+
+
+def test_a_checkpoint_of_another_configuration_is_skipped_with_a_warning(stopped_once, tmp_path):
+    other = stopped(tmp_path / "other", hidden=32)
+    shutil.copytree(stopped_once, tmp_path / "results")
+    spec = stopped(tmp_path / "results")
+    shutil.rmtree(spec.checkpoint_path)
+    shutil.copytree(other.checkpoint_path, spec.checkpoint_path)
+    events = resumed(spec)
+    assert any("of another configuration" in e and "starting from step 0" in e for e in events)
+
+
+@pytest.mark.parametrize("where", ["", ".prev", ".new"])
+def test_a_plain_file_where_a_checkpoint_folder_goes_is_replaced(tmp_path, where):
+    cfg = suite.load("smoke").config("sac", TASK, {**TINY, "checkpoint_every": 100})
+    spec = GroupSpec("smoke", "sac", TASK, [0], cfg, tmp_path)
+    path = spec.checkpoint_path.with_name(spec.checkpoint_path.name + where)
+    path.parent.mkdir(parents=True)
+    path.write_text("not a checkpoint")
+    resumed(spec)
+    assert not path.exists()
 
