@@ -133,17 +133,17 @@ def return_label(protocol: dict[str, str]) -> str:
     episodes, policy = protocol["episodes"], protocol["policy"]
     if episodes == reference.UNKNOWN:
         return "evaluation return"
-    return f"return, {episodes} {'' if policy == reference.UNKNOWN else policy + ' '}episodes"
+    return f"return, {figure_text(episodes)} {'' if policy == reference.UNKNOWN else policy + ' '}episodes"
 
 
 def protocol_text(protocol: dict[str, str]) -> str:
     """A protocol in words, for the report's prose: 'evaluation over 10 episodes of the deterministic policy
     per seed, action repeat 1, environment steps'."""
     unknown = reference.UNKNOWN
-    episodes = "an unrecorded number of" if protocol["episodes"] == unknown else protocol["episodes"]
+    episodes = "an unrecorded number of" if protocol["episodes"] == unknown else md_text(protocol["episodes"])
     policy = "" if protocol["policy"] == unknown else f" of the {protocol['policy']} policy"
     repeat = "action repeat not recorded" if protocol["action_repeat"] == unknown else \
-        f"action repeat {protocol['action_repeat']}"
+        f"action repeat {md_text(protocol['action_repeat'])}"
     return f"{protocol['measure']} over {episodes} episodes{policy} per seed, {repeat}, {protocol['step_unit']} steps"
 
 
@@ -494,6 +494,12 @@ def panels(n: int, width: float = 4.2, height: float = 3.2, rows: int = 1, side:
     return Panels(fig, axes, sides, spare)
 
 
+def figure_text(text: str) -> str:
+    """Text from a results folder (a name, a setting) as a figure must draw it: each `$` escaped, so
+    that matplotlib never reads it as mathtext, which stops the figure where it cannot parse it."""
+    return text.replace("$", r"\$")
+
+
 def finish_axis(ax: Axes, title: str | None = None, ylabel: str | None = None) -> None:
     ax.xaxis.set_major_formatter(FuncFormatter(fmt_steps))
     ax.grid(alpha=0.3)
@@ -570,7 +576,7 @@ def legend(grid: Panels, groups: list[list[Entry]]) -> None:
 
 
 def agent_entries(agents: Iterable[str], style: Style) -> list[Entry]:
-    return [(Line2D([], [], color=style.color(a), lw=2), a) for a in agents]
+    return [(Line2D([], [], color=style.color(a), lw=2), figure_text(a)) for a in agents]
 
 
 def published_panel(ax: Axes, refs: pd.DataFrame, scores: pd.DataFrame, labels: list[str], agents: list[str],
@@ -636,7 +642,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
                 continue
             c = curve(g, "return", style.band)
             if one_seed(c, style.band):
-                lone.append(f"{agent} on {task}")
+                lone.append(figure_text(f"{agent} on {task}"))
             ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.8)
             ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.2, lw=0)
             lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
@@ -646,7 +652,7 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
                 lo, hi = min(lo, g["return"].min()), max(hi, g["return"].max())
         if grid.side:
             published_panel(grid.side[i], shown_refs[shown_refs["task"] == task], t, labels, agents, style)
-        return_axis(ax, style, task, lo, hi)
+        return_axis(ax, style, figure_text(task), lo, hi)
         ax.xaxis.set_major_formatter(FuncFormatter(fmt_steps))
         ax.set_xlabel("environment steps")
     points = published_entries(shown_refs, labels, style)
@@ -687,7 +693,7 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
         ax.plot(taus, point, color=style.color(agent), lw=1.8)
         ax.fill_between(taus, lo, hi, color=style.color(agent), alpha=0.2, lw=0)
         count = f"{len(per_task)} task{'s' if len(per_task) != 1 else ''}"
-        entries.append((Line2D([], [], color=style.color(agent), lw=2), f"{agent} ({count})"))
+        entries.append((Line2D([], [], color=style.color(agent), lw=2), figure_text(f"{agent} ({count})")))
     ax.set_xlabel(r"normalized score $\tau$ (return / 1000)")
     ax.set_ylabel(r"fraction of runs with score > $\tau$")
     ax.set_title("Performance profile at the final evaluation (95% stratified bootstrap CI)")
@@ -716,7 +722,7 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
                 if b.empty:
                     continue
                 if one_seed(b, style.band):
-                    lone.add(f"{agent} on {task}")
+                    lone.add(figure_text(f"{agent} on {task}"))
                 grid.axes[r, i].plot(b["step"], b["mean"], color=style.color(agent), lw=1.8)
                 grid.axes[r, i].fill_between(b["step"], b["lo"], b["hi"], color=style.color(agent), alpha=0.2, lw=0)
         positive = t["alpha"][t["alpha"] > 0]
@@ -728,7 +734,8 @@ def temperature_figure(train: pd.DataFrame, style: Style) -> Figure | None:
             grid.axes[0, i].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             grid.axes[0, i].yaxis.set_minor_formatter(NullFormatter())
         # The target's value goes in the title, not beside its line, where it would sit on the curves.
-        finish_axis(grid.axes[0, i], f"{task} (target entropy −{action_dim(task)} nats)", r"temperature $\alpha$")
+        finish_axis(grid.axes[0, i], f"{figure_text(task)} (target entropy −{action_dim(task)} nats)",
+                    r"temperature $\alpha$")
         grid.axes[1, i].axhline(-action_dim(task), color="black", ls="--", lw=1)
         finish_axis(grid.axes[1, i], None, "policy entropy (nats)")
         grid.axes[1, i].set_xlabel("environment steps")
@@ -782,10 +789,10 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
                 for column, ls in (("q_initial", "-"), (target, "--")):
                     c = curve(g, column, style.band)
                     if one_seed(c, style.band):
-                        lone.add(f"{agent} on {task}")
+                        lone.add(figure_text(f"{agent} on {task}"))
                     ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.6, ls=ls)
                     ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.12, lw=0)
-            finish_axis(ax, task if r == 0 else None, label)
+            finish_axis(ax, figure_text(task) if r == 0 else None, label)
             ax.set_xlabel("environment steps")
     styles = [(Line2D([], [], color="0.3", lw=1.6), "critic's Q at the first state"),
               (Line2D([], [], color="0.3", lw=1.6, ls="--"), "return it predicts, measured")]
@@ -841,7 +848,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
     member still training is never set beside finished ones, and both measures hold the same seeds.
     """
     reference = reference_for(key, rest)
-    name = {"alpha": "α"}.get(key, key)
+    name = {"alpha": "α"}.get(key, figure_text(key))
     swept_name = f"fixed {name}" if reference else name  # "fixed" only beside a learned counterpart
     d = scores[scores["agent"].isin([*members, reference])]
     tasks = sorted(d.loc[d["agent"].isin(members), "task"].unique())
@@ -861,12 +868,12 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
         recent = t[t.groupby(RUN_KEYS)["step"].rank(ascending=False, method="first") <= LAST_EVALS]
         recent = recent.groupby(RUN_KEYS, as_index=False)["return"].mean()
         lo, hi = np.inf, -np.inf
-        title = f"{task}, at {fmt_steps(step)} steps"
+        title = f"{figure_text(task)}, at {fmt_steps(step)} steps"
         for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
             swept = data[data["agent"].isin(members)].assign(at=lambda x: x["agent"].map(members))
             c = curve(swept.rename(columns={"step": "at_step", "at": "step"}), "return", style.band)
             if one_seed(c, style.band):
-                lone.add(f"{swept_name} on {task}")
+                lone.add(f"{swept_name} on {figure_text(task)}")
             entries[f"{swept_name}: {label}"], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
             ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
             lo, hi = min(lo, c["lo"].min()), max(hi, c["hi"].max())
@@ -900,7 +907,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
             if len(ref):
                 ref_curve = curve(ref.assign(step=0), "return", style.band)
                 if one_seed(ref_curve, style.band):
-                    lone.add(f"{reference} on {task}")
+                    lone.add(f"{reference} on {figure_text(task)}")
                 b = ref_curve.iloc[0]
                 ax.axhspan(b["lo"], b["hi"], color=style.color(reference), alpha=0.12, lw=0)
                 entries[f"learned {name} ({reference}): {label}"] = ax.axhline(b["mean"], color=style.color(reference),
@@ -946,7 +953,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
             axis.xaxis.set_minor_formatter(NullFormatter())
         grid.axes[-1, i].set_xlabel(swept_name + (" (log scale)" if log else ""))
     legend(grid, [[(handle, label) for label, handle in entries.items()]])
-    grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {rest}" if rest else "")
+    grid.fig.suptitle(f"Sensitivity to {name}" + (f" at {figure_text(rest)}" if rest else "")
                       + f"\n(mean over seeds; band: {band_name(style.band)}{bandless_note(sorted(lone))})")
     table = pd.DataFrame(rows)
     # Counts stay whole numbers in the CSV although the reference's rows have none.
@@ -956,10 +963,35 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
 # ---------------------------------------------------------------- markdown
 
 
+# Characters markdown or HTML reads as markup: a table's |, a tag's <, a link's [, a code span's `,
+# emphasis, math, an entity, a heading. `_` is left alone: within a word (value_episodes) it is text.
+MARKUP = re.compile(r"([\\`*\[\]<>|$~&#])")
+# Line breaks, which would end a table row or start a heading, and other control characters.
+CONTROL = re.compile(r"[\x00-\x1f\x7f\x85\u2028\u2029]")
+
+
+def md_text(text: object, code: bool = False) -> str:
+    """Text from a results folder (a name, a reason, a setting, a CPU) as report.md must hold it: on
+    one line, and shown as it is, never read as markup; every such text goes through here. `code`
+    makes it a code span, fenced by more backticks than it holds in a row (escapes do not work there)."""
+    text = CONTROL.sub(" ", str(text))
+    if not code:
+        return MARKUP.sub(r"\\\1", text)
+    fence = "`" * (1 + max(map(len, re.findall("`+", text)), default=0))
+    pad = " " if text.startswith("`") or text.endswith("`") else ""
+    return f"{fence}{pad}{text}{pad}{fence}"
+
+
 def md_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)
+
+
+def file_name(text: str) -> str:
+    """A setting's name from a results folder as part of a figure's or table's file name: what is not a
+    letter, digit, '.', '+' or '-' becomes '_', so that it can make no path and break no line."""
+    return re.sub(r"[^A-Za-z0-9.+-]+", "_", text)[:100]
 
 
 def image(path: str, alt: str) -> str:
@@ -972,22 +1004,22 @@ def runs_section(runs: pd.DataFrame) -> list[str]:
     tasks = sorted(runs["task"].unique())
     rows = []
     for agent in ordered(runs["agent"].unique()):
-        row = [agent]
+        row = [md_text(agent)]
         for task in tasks:
             c = runs[(runs["agent"] == agent) & (runs["task"] == task)]["state"].value_counts()
             row.append(", ".join(f"{c[s]} {s}" for s in runstate.STATES if s in c) or "-")
         rows.append(row)
     plural = "" if len(runs) == 1 else "s"
     out = ["## Runs", "", f"{len(runs)} run{plural}: {summary}. Seeds per cell and their state:", "",
-           md_table(["agent", *tasks], rows), ""]
+           md_table(["agent", *map(md_text, tasks)], rows), ""]
     unfinished = runs[runs["state"] != "done"]
     if len(unfinished):
         out += ["Runs not known to be done (their evaluations so far are included; tables say how many seeds each "
                 "cell holds):",
                 "", md_table(["agent", "task", "seed", "state", "step", "reason"],
-                             [[r.agent, r.task, r.seed, r.state,
+                             [[md_text(r.agent), md_text(r.task), r.seed, md_text(r.state),
                                f"{r.step:,} / {int(r.planned_steps):,}" if pd.notna(r.planned_steps) else f"{r.step:,}",
-                               (r.reason or "").replace("|", "/")[:120]]
+                               md_text((r.reason or "")[:120])]
                               for r in unfinished.itertuples()]), ""]
     else:
         out += ["All runs are done.", ""]
@@ -1022,7 +1054,7 @@ def performance_section(perf: pd.DataFrame, protocol: dict[str, str]) -> list[st
             step = f"{r.step:,}" + (f" / {int(r.planned_steps):,}" if label == "final" and pd.notna(r.planned_steps)
                                     else "")
             mean_std = fmt(r.mean) + (f" ± {fmt(r.std)}" if np.isfinite(r.std) else "")
-            rows.append([r.agent, r.task, r.n_seeds, step, mean_std, fmt(r.median), fmt(r.iqm),
+            rows.append([md_text(r.agent), md_text(r.task), r.n_seeds, step, mean_std, fmt(r.median), fmt(r.iqm),
                          r.published.replace("; ", "<br>") or "-"])
         step_col = "step / planned" if label == "final" else "step"
         out += [f"### {title}", "", md_table(["agent", "task", "seeds", step_col, "mean ± std", "median", "IQM",
@@ -1107,7 +1139,7 @@ def pairs_section(pairs: pd.DataFrame) -> list[str]:
     def interval(point: float, lo: float, hi: float, digits: int = 1) -> str:
         return f"{point:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
-    rows = [[r.task, r.agent, r.other, f"{r.step:,}", f"{r.n_agent} / {r.n_other}",
+    rows = [[md_text(r.task), md_text(r.agent), md_text(r.other), f"{r.step:,}", f"{r.n_agent} / {r.n_other}",
              interval(r.iqm_agent, r.iqm_agent_low, r.iqm_agent_high),
              interval(r.iqm_other, r.iqm_other_low, r.iqm_other_high),
              interval(r.mean_diff, r.diff_low, r.diff_high), interval(r.probability, r.p_low, r.p_high, 2)]
@@ -1139,8 +1171,9 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[
         rows = []
         for agent, a in g.groupby("agent", sort=False):
             by = a.set_index("metric")
-            rows.append([agent, *(f"{by.at[m, 'value']:.3f} [{by.at[m, 'ci_low']:.3f}, {by.at[m, 'ci_high']:.3f}]"
-                                  for m in metrics), int(a["n_tasks"].iloc[0]), int(a["n_runs"].iloc[0])])
+            rows.append([md_text(agent),
+                         *(f"{by.at[m, 'value']:.3f} [{by.at[m, 'ci_low']:.3f}, {by.at[m, 'ci_high']:.3f}]"
+                           for m in metrics), int(a["n_tasks"].iloc[0]), int(a["n_runs"].iloc[0])])
         title = "At the final evaluation" if label == "final" else f"At {label} steps"
         out += [f"### {title}", "",
                 md_table(["agent", *metrics, "tasks", "runs"], rows), ""]
@@ -1155,8 +1188,8 @@ def aggregates_section(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[
                 "reached it): an interval that leaves out 0.5 somewhere among them is less telling than one alone.",
                 "",
                 md_table(["budget", "A", "B", "P(A > B)", "95% CI", "tasks"],
-                         [[r.budget, r.agent, r.other, f"{r.probability:.3f}", f"[{r.ci_low:.3f}, {r.ci_high:.3f}]",
-                           r.n_tasks] for r in poi.itertuples()]), ""]
+                         [[r.budget, md_text(r.agent), md_text(r.other), f"{r.probability:.3f}",
+                           f"[{r.ci_low:.3f}, {r.ci_high:.3f}]", r.n_tasks] for r in poi.itertuples()]), ""]
     return out
 
 
@@ -1222,10 +1255,10 @@ def compute_section(runs: pd.DataFrame, evals: pd.DataFrame, starts: pd.DataFram
         hours = g.groupby("group")["wall"].max().sum() / 3600
         total += hours
         steps_per_s = g["evaluated"].sum() / (hours * 3600) if hours > 0 else np.nan
-        rows.append([agent, task, len(g), g["group"].nunique(), f"{g['evaluated'].min():,}", fmt(hours, 2),
-                     fmt(steps_per_s, 0), " ".join(sorted(set(g["precision"])))])
-    start_rows = [[r.agent, r.task, r.seeds, "-" if pd.isna(r.step) else f"{int(r.step):,}",
-                   *("-" if pd.isna(v) else v for v in (r.time, r.git_commit, r.cpu)), r.note]
+        rows.append([md_text(agent), md_text(task), len(g), g["group"].nunique(), f"{g['evaluated'].min():,}",
+                     fmt(hours, 2), fmt(steps_per_s, 0), md_text(" ".join(sorted(set(g["precision"]))))])
+    start_rows = [[md_text(r.agent), md_text(r.task), r.seeds, "-" if pd.isna(r.step) else f"{int(r.step):,}",
+                   *("-" if pd.isna(v) else md_text(v) for v in (r.time, r.git_commit, r.cpu)), r.note]
                   for r in starts.itertuples()]
     return ["## Compute", "",
             "Wall time of each cell up to its last evaluation (its seeds train together, or as several groups whose "
@@ -1354,15 +1387,16 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     y_range = "each panel its own y range" if ylim == "task" else "every return axis 0–1000"
 
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    sources = ", ".join(f"`{d}`" for d in directories)
-    md = [f"# Report: {' + '.join(d.resolve().name for d in directories)}", "",
+    sources = ", ".join(md_text(d, code=True) for d in directories)
+    md = [f"# Report: {' + '.join(md_text(d.resolve().name) for d in directories)}", "",
           f"Made from {sources} on {now}. Returns: {protocol_text(protocol)} (from the runs' `config.json`); a "
           "seed's score at a step is the mean over its evaluation episodes there.", ""]
     md += runs_section(runs)
     for agent, (keys, names) in renamed.items():
-        md += [f"`{agent}` ran with other settings of {', '.join(keys)} in one folder than in another, for the same "
-               f"tasks and seeds: each setting is an agent of its own here ({', '.join(f'`{a}`' for a in names)}), "
-               f"never mixed with another; each is compared with the numbers published for `{agent}`.", ""]
+        md += [f"{md_text(agent, code=True)} ran with other settings of {md_text(', '.join(keys))} in one folder "
+               "than in another, for the same tasks and seeds: each setting is an agent of its own here "
+               f"({', '.join(md_text(a, code=True) for a in names)}), never mixed with another; each is compared "
+               f"with the numbers published for {md_text(agent, code=True)}.", ""]
     if evals.empty:
         md += ["No evaluations have been written yet.", ""]
     else:
@@ -1378,7 +1412,7 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         curves = save(learning_curves_figure(scores, refs, style, per_seed), figures, "learning_curves")
         md += ["## Learning curves", "", image(curves, "learning curves"), "",
                f"One panel per task ({y_range}); lines are the mean over seeds; band: {band_name(band)}"
-               + bandless_note(bandless(scores, band))
+               + bandless_note([md_text(cell) for cell in bandless(scores, band)])
                + ("; thin lines are single seeds" if per_seed else "")
                + ". Beside each panel, published numbers up to our last step, one column per step they were "
                "published at: open markers with ± std error bars, coloured by agent and shaped by source (⚠ in the "
@@ -1410,15 +1444,16 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
             if len(members) < 2:
                 continue
             fig, table = sensitivity(scores, train, members, key, style, rest)
-            name = f"sensitivity_{key}" + (f"_at_{re.sub(r'[^A-Za-z0-9.+-]+', '_', rest)}" if rest else "")
+            name = f"sensitivity_{file_name(key)}" + (f"_at_{file_name(rest)}" if rest else "")
             written[name] = table
             values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))
             learned = reference_for(key, rest)
-            md += [f"## Sensitivity to {key}" + (f" at {rest}" if rest else ""), "",
-                   image(save(fig, figures, name), f"sensitivity to {key}"), "",
-                   f"`{base}` at {len(members)} values of {key} ({values_text})"
-                   + (f", each with {rest}: one slice of a grid, with no learned counterpart run at those settings"
-                      if rest else "") + ". Each task is read at the furthest "
+            key_text, rest_text = md_text(key), md_text(rest)
+            md += [f"## Sensitivity to {key_text}" + (f" at {rest_text}" if rest else ""), "",
+                   image(save(fig, figures, name), f"sensitivity to {key_text}"), "",
+                   f"{md_text(base, code=True)} at {len(members)} values of {key_text} ({values_text})"
+                   + (f", each with {rest_text}: one slice of a grid, with no learned counterpart run at those "
+                      "settings" if rest else "") + ". Each task is read at the furthest "
                    "step every member" + (f" and `{learned}`" if learned in set(scores["agent"]) else "") + " reached (in the panel's title), "
                    f"so both measures hold the same seeds. Solid: the seeds' evaluation there; dashed: each seed's mean "
                    f"over its last {LAST_EVALS} evaluations up to there. Band: {band_name(band)}."
@@ -1443,8 +1478,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    f"evaluates. {soft_text}{plain_text}Solid above dashed: the critic's estimate at the first state "
                    f"is above the return measured from that state. Band: {band_name(band)}.", ""]
             if missing:
-                md += [f"No soft-return measurements for {', '.join(missing)} (results made before `values.parquet`): "
-                       "their soft critics are not compared with a plain return.", ""]
+                md += [f"No soft-return measurements for {', '.join(map(md_text, missing))} (results made before "
+                       "`values.parquet`): their soft critics are not compared with a plain return.", ""]
     if not evals.empty:
         written["starts"] = starts_table(runs)
         md += compute_section(runs, evals, written["starts"])

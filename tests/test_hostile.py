@@ -608,3 +608,76 @@ def test_a_plain_file_where_a_checkpoint_folder_goes_is_replaced(tmp_path, where
     resumed(spec)
     assert not path.exists()
 
+
+# -- issue 40, cause 8: report content is not escaped ----------------------------------------------
+
+EVIL = "<img src=x onerror=alert(1)>\n# Heading <script>alert(1)</script> | [link](javascript:alert(1)) `$\\bad{x}$`"
+
+
+def raw_markup(md: str) -> list[str]:
+    """What of EVIL reached report.md as markup rather than as text."""
+    found = re.findall(r"(?<!\\)(?:<script|<img|\]\(javascript)", md)
+    return found + [line for line in md.splitlines() if line.startswith("# Heading") or "`$" in line]
+
+
+def edit_config(run: Path, change) -> None:
+    meta = json.loads((run / "config.json").read_text())
+    change(meta)
+    (run / "config.json").write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize("where", ["reason", "cpu", "git_commit", "time", "precision", "action_repeat",
+                                   "eval_episodes"])
+def test_text_from_a_results_folder_reaches_report_md_as_text(trained, tmp_path, monkeypatch, where):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    if where == "reason":
+        (run / "status.json").write_text(json.dumps({"state": "pending", "step": 200, "reason": EVIL}))
+    change = {"cpu": lambda m: m["starts"][0]["machine"].__setitem__("cpu", EVIL),
+              "git_commit": lambda m: (m.update(git_commit=EVIL), m["starts"][0].update(git_commit=EVIL)),
+              "time": lambda m: m["starts"][0].__setitem__("time", EVIL),
+              "precision": lambda m: m["config"].__setitem__("precision", EVIL),
+              "action_repeat": lambda m: m["config"].__setitem__("action_repeat", EVIL),
+              "eval_episodes": lambda m: m["protocol"].__setitem__("eval_episodes", EVIL)}.get(where)
+    if change:
+        edit_config(run, change)
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert raw_markup(md) == []
+
+
+def test_mathtext_in_a_setting_is_drawn_as_text(trained, tmp_path, monkeypatch):
+    """Two folders whose runs differ in a setting become arms named after it: in legends and titles."""
+    first, second = copy_of(trained, tmp_path / "a"), copy_of(trained, tmp_path / "b")
+    edit_config(store.run_dir(second, "smoke", "sac", TASK, 0),
+                lambda m: (m["config"].__setitem__("hidden", "$\\bad{x}$"), m.__setitem__("config_hash", "forged")))
+    out = tmp_path / "r"
+    assert cli_main(monkeypatch, "report", str(first / "smoke"), str(second / "smoke"), "--out", str(out)) == 0
+    md = (out / "report.md").read_text()
+    assert "sac.hidden-\\$\\\\bad{x}\\$" in md and raw_markup(md) == []
+
+
+def as_agent(root: Path, name: str, overrides: dict) -> None:
+    """Seed 0's sac run copied as a variant `name` of sac with `overrides`."""
+    source = store.run_dir(root, "smoke", "sac", TASK, 0)
+    target = store.run_dir(root, "smoke", name, TASK, 0)
+    shutil.copytree(source, target)
+    for kind, schema in store.SCHEMAS.items():
+        rows = pd.read_parquet(target / f"{kind}.parquet").assign(agent=name)
+        store.write_rows(target / f"{kind}.parquet", rows.to_dict("records"), schema)
+    edit_config(target, lambda m: m.update(agent=name, base_agent="sac", overrides=overrides, config_hash=name))
+
+
+def test_a_swept_key_names_no_file_and_no_markdown(trained, tmp_path, monkeypatch):
+    root = copy_of(trained, tmp_path)
+    key = "lr\n# Heading/../../escaped <img src=x>"
+    as_agent(root, "one", {key: 0.001})
+    as_agent(root, "two", {key: 0.01})
+    out = tmp_path / "deep" / "r"
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(out)) == 0
+    written = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    safe = r"(figures|tables)/[A-Za-z0-9_.+-]+\.(png|svg|csv)|report\.md"
+    assert all(re.fullmatch(safe, p) for p in written), written
+    assert "sensitivity_lr_Heading_.._.._escaped_img_src_x_" in " ".join(written)
+    assert not list(tmp_path.rglob("escaped*"))
+    assert raw_markup((out / "report.md").read_text()) == []
