@@ -2,18 +2,26 @@
 right are refused before anything trains, and broken files are named in one line, never a
 traceback. Grouped by class, as the red-team pass that found them."""
 
+import hashlib
 import json
 import multiprocessing as mp
 import os
+import re
 import resource
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
+from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
+import torch
 
 from conftest import ROOT, cli_main, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite
@@ -570,3 +578,344 @@ def test_the_first_ctrl_c_stops_a_run_whose_update_never_returns(tmp_path):
     assert (status["state"], status["step"]) == ("pending", 200), status
     assert not (run / lock.NAME).exists()
     assert store.group_checkpoints(tmp_path / "out", "smoke", "stuck.Stuck", TASK)
+
+
+# -- issue 40, cause 4: files that are not plain files, and sizes ----------------------------------
+
+class Hung(BaseException):
+    """Raised by an alarm in a command that blocks; a BaseException, so no handler of the harness takes it."""
+
+
+@contextmanager
+def no_hang(seconds: int = 120):
+    def alarm(signum, frame):
+        raise Hung(f"still blocked after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.mark.parametrize("name", ["config.json", "status.json", "evals.parquet"])
+def test_a_fifo_in_a_run_folder_blocks_neither_status_nor_report(trained, tmp_path, monkeypatch, capsys, name):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / name).unlink()
+    os.mkfifo(run / name)
+    with no_hang():
+        assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
+        assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    if name == "status.json":
+        assert "unknown" in captured.out
+    else:
+        assert "is a FIFO, not a plain file" in captured.err
+
+
+def test_a_fifo_as_a_lock_or_a_checkpoint_file_blocks_nothing(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    os.mkfifo(run / lock.NAME)
+    path = tmp_path / "checkpoint"
+    checkpoint.save(path, {"step": 1}, {})
+    (path / "state.pt").unlink()
+    os.mkfifo(path / "state.pt")
+    with no_hang():
+        assert lock.holder(run) is None
+        with pytest.warns(UserWarning, match="is a FIFO, not a plain file"):
+            assert checkpoint.load(path) is None
+
+
+def limit_memory() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+
+
+@pytest.mark.parametrize("name, args, code", [
+    ("status.json", ["status"], 0),
+    ("config.json", ["run", "--suite", "smoke", "--agents", "sac", "--tasks", TASK, "--seeds", "1", "--dry-run"], 2),
+])
+def test_a_file_too_large_to_read_is_refused_before_it_is_read(trained, tmp_path, name, args, code):
+    root = copy_of(trained, tmp_path)
+    with open(store.run_dir(root, "smoke", "sac", TASK, 0) / name, "wb") as f:
+        f.truncate(16 << 30)  # sparse: no disk, but 16 GiB to read
+    where = ["--out", str(root)] if args[0] == "run" else [str(root / "smoke")]
+    # A process of its own, whose memory is limited: reading the file whole must fail, not take the machine.
+    done = subprocess.run(harness_cmd(*args, *where), capture_output=True, text=True, timeout=300,
+                          preexec_fn=limit_memory)
+    assert done.returncode == code, done.stderr[-2000:]
+    assert "Traceback" not in done.stderr
+    if code == 2:
+        assert "17,179,869,184 bytes, more than the" in done.stderr
+
+
+DEEP_JSON = "[" * 100_000 + "]" * 100_000
+
+
+@pytest.mark.parametrize("name", ["status.json", "config.json", "lock.json"])
+def test_json_nested_100k_deep_is_refused_in_one_line(trained, tmp_path, monkeypatch, capsys, name):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    if name == "lock.json":  # a lock is read where a run says it is running
+        (run / "status.json").write_text('{"state": "running", "step": 0}')
+    (run / name).write_text('{"a": ' + DEEP_JSON + "}")
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    assert {"status.json": "unknown", "config.json": "done", "lock.json": "interrupted"}[name] in captured.out
+    if name == "config.json":
+        assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 2
+        one_line_error(capsys, "config.json is nested deeper than 32 levels", "--force")
+
+
+@pytest.mark.parametrize("text", [
+    "agents = " + "[" * 100_000 + "]" * 100_000,
+    "x = " + "{a = " * 100_000 + "}" * 100_000,
+    "[settings" + ".a" * 100_000 + "]",
+])
+def test_a_suite_nested_100k_deep_is_refused_in_one_line(tmp_path, monkeypatch, capsys, text):
+    path = tmp_path / "deep.toml"
+    path.write_text(text + "\n")
+    with no_hang(20):
+        assert cli_main(monkeypatch, "run", "--suite", str(path), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    one_line_error(capsys, "deep.toml")
+
+
+# -- issue 40, cause 5: foreign values in files the harness reads ----------------------------------
+
+def two_runs(trained, tmp_path) -> Path:
+    """A copy of `trained` with a second run, seed 1, a copy of seed 0's."""
+    root = copy_of(trained, tmp_path)
+    second = store.run_dir(root, "smoke", "sac", TASK, 1)
+    shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
+    for kind, schema in store.SCHEMAS.items():
+        rows = pd.read_parquet(second / f"{kind}.parquet").assign(seed=1)
+        store.write_rows(second / f"{kind}.parquet", rows.to_dict("records"), schema)
+    return root
+
+
+@pytest.mark.parametrize("column", ["return", "step", "wall_time_s", "q_initial"])
+def test_a_parquet_column_of_another_type_leaves_its_run_out_with_a_warning(trained, tmp_path, monkeypatch, capsys,
+                                                                          column):
+    root = two_runs(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    table = pq.read_table(path)
+    texts = pa.array([str(v) for v in table[column].to_pylist()], pa.string())
+    pq.write_table(table.set_column(table.schema.get_field_index(column), column, texts), path)
+    with pytest.warns(UserWarning, match=f"evals.parquet: column {column} is string, not"):
+        rows = store.load(root / "smoke", "evals")
+    assert set(rows["seed"]) == {1}
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    assert "left out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key, value, said", [
+    ("steps", "Infinity", "steps must be int, got inf"),
+    ("steps", '"lots"', "steps must be int, got 'lots'"),
+    ("steps", "[1]", "steps must be int, got [1]"),
+    ("eval_episodes", "0", "eval_episodes must be in [1, 1,000], got 0"),
+    ("action_repeat", '"<img src=x>"', "action_repeat must be int"),
+    ("precision", '"fp64"', "precision must be one of auto, fp32, bf16, got 'fp64'"),
+])
+def test_a_config_of_foreign_values_is_shown_without_its_configuration(trained, tmp_path, monkeypatch, capsys, key,
+                                                                       value, said):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "config.json"
+    meta = json.loads(path.read_text())
+    meta["config"][key] = "PLACEHOLDER"
+    path.write_text(json.dumps(meta).replace('"PLACEHOLDER"', value))
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    err = capsys.readouterr().err
+    assert f"config.json: config.{key}: {said}" in err and "shown without its configuration" in err
+
+
+@pytest.mark.parametrize("starts", [[{"step": "ten"}], [{"step": 0, "machine": "a box"}], [{"step": 0, "time": 5}]])
+def test_a_config_with_foreign_starts_is_shown_without_its_configuration(trained, tmp_path, monkeypatch, capsys,
+                                                                         starts):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "config.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "starts": starts}))
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    err = capsys.readouterr().err
+    assert "config.json: starts[0]" in err and "shown without its configuration" in err
+
+
+@pytest.mark.parametrize("pid", [10**20, -1, 0, True])
+def test_a_lock_naming_no_possible_process_is_taken_over(tmp_path, pid):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / lock.NAME).write_text(json.dumps({"host": socket.gethostname(), "pid": pid, "started": 0}))
+    assert lock.holder(run) is None
+    assert lock.acquire(run) is None
+    assert json.loads((run / lock.NAME).read_text())["pid"] == os.getpid()
+
+
+# -- issue 40, cause 6: checkpoints that pass the checksum but lie ---------------------------------
+
+def stopped(root: Path, **settings) -> GroupSpec:
+    """A sac group of seeds 0 and 1 under `root` stopped at its first checkpoint, step 100, evaluated at step 0."""
+    cfg = suite.load("smoke").config("sac", TASK, {**TINY, **settings})
+    spec = GroupSpec("smoke", "sac", TASK, [0, 1], cfg, root)
+    if not spec.checkpoint_path.exists():
+        assert not train_group(spec, lambda p: None, should_stop=lambda: True)
+    return spec
+
+
+@pytest.fixture(scope="module")
+def stopped_once(tmp_path_factory) -> Path:
+    """The results root of one `stopped` group, to copy."""
+    root = tmp_path_factory.mktemp("stopped")
+    stopped(root)
+    return root
+
+
+def forge(path: Path, change) -> None:
+    """Change a group checkpoint's state.pt and give it a valid checksum again, as a forger would."""
+    state = torch.load(path / "state.pt", weights_only=True)
+    change(state)
+    torch.save(state, path / "state.pt")
+    digests = json.loads((path / checkpoint.MANIFEST).read_text())
+    digests["state.pt"] = hashlib.sha256((path / "state.pt").read_bytes()).hexdigest()
+    (path / checkpoint.MANIFEST).write_text(json.dumps(digests))
+
+
+def resumed(spec: GroupSpec) -> list[str]:
+    """Train `spec` to its end; the events it reported."""
+    events = []
+    assert train_group(spec, lambda p: events.append(p.event))
+    for seed in spec.seeds:
+        st = runstate.read(spec.run_dir(seed))
+        assert (st["state"], st["step"]) == ("done", spec.config["steps"])
+    return [e for e in events if e]
+
+
+def set_in(key: str, value) -> callable:
+    return lambda state: state.__setitem__(key, value)
+
+
+def first_eval(change) -> callable:
+    return lambda state: change(state["evals"][0][0])
+
+
+@pytest.mark.parametrize("change, said", [
+    (set_in("step", 10**12), "step 1000000000000 is outside 0..400"),
+    (set_in("step", -700), "step -700 is outside 0..400"),
+    (set_in("step", 300), "step 300 is not where the last training episode of seed 0 ended, 100"),
+    (lambda s: s.__setitem__("evals", [{0: r} for r in s["evals"][0]] + [[]]), "evals of seed 0 must be a list"),
+    (first_eval(lambda row: row.__setitem__("return", 999.0)), "evals of seed 0 disagree with evals.parquet"),
+    (first_eval(lambda row: row.__setitem__("seed", 7)), "evals of seed 0 hold a row of another run"),
+    (first_eval(lambda row: row.__setitem__("step", "0")), "evals of seed 0"),
+    (set_in("episodes", [1]), "episodes must be a list of 2, one per seed"),
+    (set_in("failed", {5: {"step": 0, "reason": "x"}}), "failed must map seed lanes 0..1"),
+    (lambda s: s["agent"].__setitem__("log_alpha", torch.zeros(1)), "log_alpha has shape (1,), not (2,)"),
+    (lambda s: s["replay"].__setitem__("size", 10**6), "do not fit its capacity 400"),
+    (lambda s: s["replay"].__setitem__("frame_count", torch.zeros(1, dtype=torch.int64)), "replay: frame_count is not"),
+    (lambda s: s.__setitem__("env_rng", s["env_rng"][:1]), "env_rng must be a list of 2, one per seed"),
+])
+def test_a_checkpoint_that_disagrees_with_its_runs_is_skipped_with_a_warning(stopped_once, tmp_path, change, said):
+    shutil.copytree(stopped_once, tmp_path / "results")
+    spec = stopped(tmp_path / "results")
+    forge(spec.checkpoint_path, change)
+    events = resumed(spec)
+    warning = next(e for e in events if "does not hold this group's state" in e)
+    assert said in warning and "starting from step 0" in warning
+    assert not any(e.startswith("resumed at") for e in events)
+
+
+def test_a_checkpoint_of_another_configuration_is_skipped_with_a_warning(stopped_once, tmp_path):
+    other = stopped(tmp_path / "other", hidden=32)
+    shutil.copytree(stopped_once, tmp_path / "results")
+    spec = stopped(tmp_path / "results")
+    shutil.rmtree(spec.checkpoint_path)
+    shutil.copytree(other.checkpoint_path, spec.checkpoint_path)
+    events = resumed(spec)
+    assert any("of another configuration" in e and "starting from step 0" in e for e in events)
+
+
+@pytest.mark.parametrize("where", ["", ".prev", ".new"])
+def test_a_plain_file_where_a_checkpoint_folder_goes_is_replaced(tmp_path, where):
+    cfg = suite.load("smoke").config("sac", TASK, {**TINY, "checkpoint_every": 100})
+    spec = GroupSpec("smoke", "sac", TASK, [0], cfg, tmp_path)
+    path = spec.checkpoint_path.with_name(spec.checkpoint_path.name + where)
+    path.parent.mkdir(parents=True)
+    path.write_text("not a checkpoint")
+    resumed(spec)
+    assert not path.exists()
+
+
+# -- issue 40, cause 8: report content is not escaped ----------------------------------------------
+
+EVIL = "<img src=x onerror=alert(1)>\n# Heading <script>alert(1)</script> | [link](javascript:alert(1)) `$\\bad{x}$`"
+
+
+def raw_markup(md: str) -> list[str]:
+    """What of EVIL reached report.md as markup rather than as text."""
+    found = re.findall(r"(?<!\\)(?:<script|<img|\]\(javascript)", md)
+    return found + [line for line in md.splitlines() if line.startswith("# Heading") or "`$" in line]
+
+
+def edit_config(run: Path, change) -> None:
+    meta = json.loads((run / "config.json").read_text())
+    change(meta)
+    (run / "config.json").write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize("where", ["reason", "cpu", "git_commit", "time", "precision", "action_repeat",
+                                   "eval_episodes"])
+def test_text_from_a_results_folder_reaches_report_md_as_text(trained, tmp_path, monkeypatch, where):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    if where == "reason":
+        (run / "status.json").write_text(json.dumps({"state": "pending", "step": 200, "reason": EVIL}))
+    change = {"cpu": lambda m: m["starts"][0]["machine"].__setitem__("cpu", EVIL),
+              "git_commit": lambda m: (m.update(git_commit=EVIL), m["starts"][0].update(git_commit=EVIL)),
+              "time": lambda m: m["starts"][0].__setitem__("time", EVIL),
+              "precision": lambda m: m["config"].__setitem__("precision", EVIL),
+              "action_repeat": lambda m: m["config"].__setitem__("action_repeat", EVIL),
+              "eval_episodes": lambda m: m["protocol"].__setitem__("eval_episodes", EVIL)}.get(where)
+    if change:
+        edit_config(run, change)
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(tmp_path / "r")) == 0
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert raw_markup(md) == []
+
+
+def test_mathtext_in_a_setting_is_drawn_as_text(trained, tmp_path, monkeypatch):
+    """Two folders whose runs differ in a setting become arms named after it: in legends and titles."""
+    first, second = copy_of(trained, tmp_path / "a"), copy_of(trained, tmp_path / "b")
+    edit_config(store.run_dir(second, "smoke", "sac", TASK, 0),
+                lambda m: (m["config"].__setitem__("hidden", "$\\bad{x}$"), m.__setitem__("config_hash", "forged")))
+    out = tmp_path / "r"
+    assert cli_main(monkeypatch, "report", str(first / "smoke"), str(second / "smoke"), "--out", str(out)) == 0
+    md = (out / "report.md").read_text()
+    assert "sac.hidden-\\$\\\\bad{x}\\$" in md and raw_markup(md) == []
+
+
+def as_agent(root: Path, name: str, overrides: dict) -> None:
+    """Seed 0's sac run copied as a variant `name` of sac with `overrides`."""
+    source = store.run_dir(root, "smoke", "sac", TASK, 0)
+    target = store.run_dir(root, "smoke", name, TASK, 0)
+    shutil.copytree(source, target)
+    for kind, schema in store.SCHEMAS.items():
+        rows = pd.read_parquet(target / f"{kind}.parquet").assign(agent=name)
+        store.write_rows(target / f"{kind}.parquet", rows.to_dict("records"), schema)
+    edit_config(target, lambda m: m.update(agent=name, base_agent="sac", overrides=overrides, config_hash=name))
+
+
+def test_a_swept_key_names_no_file_and_no_markdown(trained, tmp_path, monkeypatch):
+    root = copy_of(trained, tmp_path)
+    key = "lr\n# Heading/../../escaped <img src=x>"
+    as_agent(root, "one", {key: 0.001})
+    as_agent(root, "two", {key: 0.01})
+    out = tmp_path / "deep" / "r"
+    assert cli_main(monkeypatch, "report", str(root / "smoke"), "--out", str(out)) == 0
+    written = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    safe = r"(figures|tables)/[A-Za-z0-9_.+-]+\.(png|svg|csv)|report\.md"
+    assert all(re.fullmatch(safe, p) for p in written), written
+    assert "sensitivity_lr_Heading_.._.._escaped_img_src_x_" in " ".join(written)
+    assert not list(tmp_path.rglob("escaped*"))
+    assert raw_markup((out / "report.md").read_text()) == []
