@@ -20,6 +20,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save
 
+from harness import untrusted
 from harness.errors import UserError
 from harness.store import atomic_write
 
@@ -57,9 +58,12 @@ def read(path: Path, meta: dict, step: int, obs_dim: int, act_dim: int, fresh: d
     the file's actor in place of its own, or a UserError saying in one line why the file does not fit."""
     where = path.parent.parent / "config.json"
     try:
+        untrusted.read(path, untrusted.DATA_LIMIT)  # a plain file of bounded size before safetensors maps it
         with safe_open(path, framework="pt") as f:
             found = f.metadata() or {}
             tensors = {name: f.get_tensor(name) for name in f.keys()}
+    except untrusted.Refused as e:
+        raise UserError(str(e)) from None
     except (SafetensorError, OSError, ValueError) as e:
         raise UserError(f"{path} is not a policy file (not safetensors: {e})".splitlines()[0]) from None
     if found.get("format") != FORMAT:

@@ -111,7 +111,7 @@ def policy_steps(run: Path) -> list[int]:
 
 def policy_file(run: Path, step: int) -> Path | None:
     """The policy file `run` saved at `step`, its own before an export's, or None."""
-    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).is_file()), None)
+    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).exists()), None)
 
 
 def rollout_path(run: Path, step: int) -> Path:

@@ -4,6 +4,7 @@ them from the exported folder alone; evaluate replays the run's final evaluation
 
 import hashlib
 import io
+import os
 import pickle
 import shutil
 
@@ -195,8 +196,14 @@ def no_metadata(path):
     path.write_bytes(save(tensors))
 
 
+def a_fifo(path):
+    path.unlink()
+    os.mkfifo(path)
+
+
 @pytest.mark.parametrize("damage, message", [
     (not_a_policy, "is not a policy file (not safetensors"),
+    (a_fifo, "is a FIFO, not a plain file"),
     (a_pickle, "is not a policy file (not safetensors"),
     (shapes_that_do_not_fit, "does not fit"),
     (edited_weights, "do not match their digest"),
