@@ -157,6 +157,14 @@ def seed_scores(evals: pd.DataFrame) -> pd.DataFrame:
     return out.sort_values(RUN_KEYS + ["step"]).reset_index(drop=True)
 
 
+def done_only(scores: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """The scores of done runs. A run still training, stopped or failed is partial: it stands in the
+    curves with its evaluations so far, never in a final table, where its last step would pass for
+    an end."""
+    done = runs.loc[runs["state"] == "done", ["agent", "task", "seed"]].drop_duplicates()
+    return scores.merge(done, on=["agent", "task", "seed"])
+
+
 def at_final(scores: pd.DataFrame) -> pd.DataFrame:
     """Seeds' scores at each (agent, task)'s furthest evaluated step (seeds short of it are left out)."""
     last = scores.groupby(CELL_KEYS)["step"].transform("max")
@@ -1053,8 +1061,8 @@ def runs_section(runs: pd.DataFrame) -> list[str]:
            md_table(["agent", *map(md_text, tasks)], rows), ""]
     unfinished = runs[runs["state"] != "done"]
     if len(unfinished):
-        out += ["Runs not known to be done (their evaluations so far are included; tables say how many seeds each "
-                "cell holds):",
+        out += ["Runs not known to be done (partial: their evaluations so far are in the curves, and in no table; "
+                "tables say how many seeds each cell holds):",
                 "", md_table(["agent", "task", "seed", "state", "step", "reason"],
                              [[md_text(r.agent), md_text(r.task), r.seed, md_text(r.state),
                                f"{r.step:,} / {int(r.planned_steps):,}" if pd.notna(r.planned_steps) else f"{r.step:,}",
@@ -1443,12 +1451,10 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     else:
         refs = published_for_arms(reference.load(), renamed)
         scores = seed_scores(evals)
-        perf = performance_table(scores, runs, refs)
-        agg = aggregate_table(scores, seed, reps)
-        pairs = comparisons(scores["agent"].unique(), renamed)
-        poi = improvement_table(scores, pairs)
-        by_task = pairs_table(scores, pairs, seed, reps)
-        written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi, "pairs": by_task}
+        final = done_only(scores, runs)
+        pairs = comparisons(final["agent"].unique(), renamed)
+        keys = ["agent", "task", "seed"]
+        partial = len(scores[keys].drop_duplicates()) - len(final[keys].drop_duplicates())
 
         curves = save(learning_curves_figure(scores, refs, style, per_seed), figures, "learning_curves")
         md += ["## Learning curves", "", image(curves, "learning curves"), "",
@@ -1458,20 +1464,31 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                + ". Beside each panel, published numbers up to our last step, one column per step they were "
                "published at: open markers with ± std error bars, coloured by agent and shaped by source (⚠ in the "
                "key where a source measured otherwise than we do), and a short line of each agent's colour for "
-               "our mean at that step.", ""]
-        md += performance_section(perf, protocol)
-        md += aggregates_section(agg, poi, reps) + pairs_section(by_task)
-        seed_lines, seed_tables = seedcount.report_section(scores, pairs, seed, reps)
-        md += seed_lines
-        written |= seed_tables
+               "our mean at that step."
+               + (f" The curves hold the evaluations so far of {partial} run{'s' if partial > 1 else ''} not done "
+                  "(partial: listed under Runs), which no table below holds." if partial else ""), ""]
+        if final.empty:
+            md += ["No run is done yet, so there are no final tables: the curves show the evaluations so far.", ""]
+        else:
+            perf = performance_table(final, runs, refs)
+            agg = aggregate_table(final, seed, reps)
+            poi = improvement_table(final, pairs)
+            by_task = pairs_table(final, pairs, seed, reps)
+            written |= {"performance": perf, "aggregates": agg, "probability_of_improvement": poi, "pairs": by_task}
+            md += performance_section(perf, protocol)
+            md += aggregates_section(agg, poi, reps) + pairs_section(by_task)
+            seed_lines, seed_tables = seedcount.report_section(final, pairs, seed, reps)
+            md += seed_lines
+            written |= seed_tables
         efficiency = save(sample_efficiency_figure(scores, seed, reps, style), figures, "sample_efficiency")
-        profile = save(profile_figure(at_final(scores), seed, reps, style), figures, "performance_profile")
         md += ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",
                "IQM of return / 1000 at each step where all of an agent's tasks were evaluated; band: 95% "
-               f"percentile interval of a stratified bootstrap ({reps:,} resamples), as in the aggregates.", "",
-               "### Performance profile", "", image(profile, "performance profile"), "",
-               "Fraction of runs (averaged over tasks) whose final score exceeds τ; band: 95% percentile interval "
-               f"of a stratified bootstrap ({reps:,} resamples).", ""]
+               f"percentile interval of a stratified bootstrap ({reps:,} resamples), as in the aggregates.", ""]
+        if not final.empty:
+            profile = save(profile_figure(at_final(final), seed, reps, style), figures, "performance_profile")
+            md += ["### Performance profile", "", image(profile, "performance profile"), "",
+                   "Fraction of runs (averaged over tasks) whose final score exceeds τ; band: 95% percentile interval "
+                   f"of a stratified bootstrap ({reps:,} resamples).", ""]
         tasks_with_alpha = train.dropna(subset=["alpha"])["task"].unique()
         temperature = (temperature_figure(train, style, action_dims(runs, tasks_with_alpha))
                        if not train.empty else None)
@@ -1482,14 +1499,14 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
                    "−dim(A) (dashed)" + ("; `sac-fixed` and its variants keep α fixed and are shown for contrast"
                                          if (runs["base_agent"] == "sac-fixed").any() else "") + ".", ""]
         soft_agents = soft_critics(runs)
-        evaluated = set(scores["agent"])
+        evaluated = set(final["agent"])
         for (base, key, rest), members in sorted(swept.items(), key=lambda s: (s[0][0], s[0][1], natural(s[0][2]))):
             # Only members with evaluations stand on the axis (one just started has none yet, and a
             # foreign folder's may have been left out), and a sweep needs two of them.
             members = {agent: value for agent, value in members.items() if agent in evaluated}
             if len(members) < 2:
                 continue
-            fig, table = sensitivity(scores, train, members, key, style, rest)
+            fig, table = sensitivity(final, train, members, key, style, rest)
             name = f"sensitivity_{file_name(key)}" + (f"_at_{file_name(rest)}" if rest else "")
             written[name] = table
             values_text = ", ".join(f"{v:g}" for v in sorted(members.values()))

@@ -89,11 +89,11 @@ def test_final_table_matches_hand_computed_values(made):
     assert c["std"] == pytest.approx(statistics.stdev(seeds))
     assert c["median"] == pytest.approx(815.5)
     assert c["iqm"] == pytest.approx(815.5)  # the middle two of four
-    # The running seed stopped at 300k: three seeds at the final step, all four at 100k.
+    # The seed stopped at 300k is partial: in no table, at the final step nor at 100k, where it stood.
     assert cell(perf, "final", "td3", "reacher-easy")["n_seeds"] == 3
     assert cell(perf, "final", "td3", "reacher-easy")["mean"] == pytest.approx(560.5)
-    assert cell(perf, "100k", "td3", "reacher-easy")["n_seeds"] == 4
-    assert cell(perf, "100k", "td3", "reacher-easy")["mean"] == pytest.approx(50 + 100 + 32.5 + 0.5)
+    assert cell(perf, "100k", "td3", "reacher-easy")["n_seeds"] == 3
+    assert cell(perf, "100k", "td3", "reacher-easy")["mean"] == pytest.approx(50 + 100 + 10 + 0.5)
     assert cell(perf, "final", "td3", "cartpole-swingup")["n_seeds"] == 3  # seed 3 is pending
     # Nothing reached 1M, and the 500k rows are exactly the final ones: one table for both.
     assert set(perf["budget"]) == {"final", "100k"}
@@ -223,6 +223,13 @@ def test_report_says_which_runs_are_unfinished(made):
     assert "| td3 | reacher-easy | 3 | interrupted | 300,000 / 500,000 |" in text
     assert "| td3 | cartpole-swingup | 3 | pending | 0 / 500,000 |" in text
     assert "| sac | cartpole-swingup | 4 | 500,000 / 500,000 |" in text  # the seeds column
+
+
+def test_a_partial_run_is_said_to_be_in_the_curves_and_in_no_table(made):
+    _, path = made
+    text = path.read_text()
+    assert "The curves hold the evaluations so far of 1 run not done (partial: listed under Runs)" in text
+    assert "Runs not known to be done (partial: their evaluations so far are in the curves, and in no table" in text
 
 
 def test_compute_table_gives_each_groups_wall_time_and_throughput(made):
