@@ -350,6 +350,8 @@ def seeds(
 def export(
     directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. results/dmc5")],
     dest: Annotated[Path, typer.Argument(help="where to copy them, e.g. reports/dmc5-100k")],
+    partial: Annotated[bool, typer.Option(help="also runs stopped part-way (their status says interrupted at step "
+                                               "N): their evaluations so far, to commit at a working stop")] = False,
 ) -> None:
     """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit), with
     each run's final policy as its actor's weights (policy/step_<N>.safetensors); checkpoints, the
@@ -358,11 +360,18 @@ def export(
 
     if dest.resolve() == directory.resolve():
         raise UserError(f"{dest} is the results folder itself; give another folder")
-    copied, left = store.export_done(directory, dest, lambda run: runstate.state(run) == "done")
-    policies = [p for p in (policy.export(directory / run.relative_to(dest), run) for run in copied) if p]
+    def kept(run: Path) -> bool:
+        st = runstate.read(run)
+        stopped = st["state"] in ("pending", "interrupted") and st["step"] > 0  # stopped, or killed, part-way
+        return st["state"] == "done" or (partial and stopped)
+
+    copied, left = store.export_done(directory, dest, kept)
+    done = [run for run in copied if runstate.state(run) == "done"]
+    policies = [p for p in (policy.export(directory / run.relative_to(dest), run) for run in done) if p]
     size = sum(f.stat().st_size for run in copied for f in run.rglob("*") if f.is_file()) / 1e6
-    console.print(f"copied {len(copied)} done runs ({size:.1f} MB) with {len(policies)} final policies to {dest}; "
-                  f"left out {len(left)} not done", soft_wrap=True)
+    stopped = f" and {len(copied) - len(done)} partial (stopped part-way)" if partial else ""
+    console.print(f"copied {len(done)} done runs{stopped} ({size:.1f} MB) with {len(policies)} final policies to "
+                  f"{dest}; left out {len(left)} not done", soft_wrap=True)
 
 
 @app.command()

@@ -115,6 +115,23 @@ def test_export_copies_done_runs_results_and_final_policies(tiny_run, tmp_path, 
     assert "1 run group to train, 3 runs skipped" in printed and printed.count(": done") == 3
 
 
+def test_export_partial_also_copies_stopped_runs_marked_so_without_a_policy(tiny_run, tmp_path, monkeypatch, capsys):
+    out, _ = tiny_run
+    suite_dir = tmp_path / "smoke"
+    shutil.copytree(out / "smoke", suite_dir)
+    stopped = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
+    runstate.stop(stopped, 200, None)
+    dest = tmp_path / "committed"
+
+    assert cli_main(monkeypatch, "export", str(suite_dir), str(dest), "--partial") == 0
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "copied 3 done runs and 1 partial (stopped part-way)" in printed and "with 3 final policies" in printed
+    copy = dest / stopped.relative_to(suite_dir)
+    assert runstate.read(copy)["step"] == 200 and "interrupted at step 200" in runstate.read(copy)["reason"]
+    assert not (copy / "policy").exists()
+    pd.testing.assert_frame_equal(pd.read_parquet(copy / "evals.parquet"), pd.read_parquet(stopped / "evals.parquet"))
+
+
 def test_dry_run_writes_nothing(tmp_path, monkeypatch, capsys):
     assert cli_main(monkeypatch, "run", "--suite", "dmc5", "--seeds", "5", "--dry-run", "--out", str(tmp_path)) == 0
     assert "20 run groups to train" in " ".join(capsys.readouterr().out.split())
