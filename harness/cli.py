@@ -1,4 +1,4 @@
-"""The `harness` command line: run, list, status, record, report, export and bench."""
+"""The `harness` command line: run, list, status, record, report, export, verify and bench."""
 
 import os
 import sys
@@ -303,6 +303,48 @@ def export(
     size = sum(f.stat().st_size for run in copied for f in run.iterdir()) / 1e6
     console.print(f"copied {len(copied)} done runs ({size:.1f} MB) to {dest}; left out {len(left)} not done",
                   soft_wrap=True)
+
+
+@app.command()
+def verify(
+    directory: Annotated[Path, typer.Argument(help="a suite's results folder, e.g. reports/dmc5-100k")],
+    steps: Annotated[int, typer.Option(help="re-train each run to this step (at most its own steps, else down "
+                                            "to one of its evaluations) and compare its rows up to it")] = 20_000,
+    runs: Annotated[str | None, typer.Option(help="comma-separated AGENT/TASK/SEED of the runs to verify, "
+                                                  "wildcards allowed, e.g. sac/*/0 (default: every run)")] = None,
+    out: Annotated[Path | None, typer.Option(help="also write the outcomes to this .csv or .json file")] = None,
+) -> None:
+    """Re-train the first steps of runs with the code of the commit each records, and compare their
+    evaluations bit for bit: exit 1 where they differ on a machine like the run's."""
+    from harness import verify as v
+
+    if out is not None and out.suffix not in (".csv", ".json"):
+        raise UserError(f"--out must name a .csv or .json file, got {out}")
+    patterns = None if runs is None else [p.strip() for p in runs.split(",") if p.strip()]
+    if patterns == []:
+        raise UserError("--runs names no run; give AGENT/TASK/SEED, e.g. sac/cartpole-swingup/0")
+    outcomes = v.verify(directory, steps, patterns, lambda line: console.print(line, soft_wrap=True))
+    table = Table(title=f"{directory}: {len(outcomes)} run{'s' if len(outcomes) != 1 else ''} re-trained and compared")
+    for col in ("run", "commit", "trained with", "to step", "machine", "result", "first difference",
+                "rows differing", "train differs from"):
+        table.add_column(col, overflow="fold")
+    for o in outcomes:
+        if o.column is not None:
+            rel = "" if o.rel_diff is None else f", {o.rel_diff:.3g} relative"
+            first = (f"step {o.step:,}, episode {o.episode}, {o.column}: {o.committed!r} committed, "
+                     f"{o.retrained!r} re-trained (|Δ| {o.abs_diff:.3g}{rel}; largest |Δ return| "
+                     f"{o.max_abs_return_diff:.3g})")
+        else:
+            first = o.reason or "-"
+        table.add_row(o.run, o.commit[:7], o.trained, f"{o.steps:,}", o.machine, o.result, first,
+                      "-" if o.rows is None else f"{o.rows_differing}/{o.rows}",
+                      "-" if o.train_first_step is None else f"step {o.train_first_step:,}")
+    console.print(table)
+    if out is not None:
+        v.write(out, outcomes)
+        console.print(f"outcomes in {out}")
+    if any(o.result == "FAIL" for o in outcomes):
+        raise typer.Exit(1)
 
 
 @app.command()
