@@ -15,6 +15,7 @@ import subprocess
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -535,13 +536,27 @@ def stopped_once(tmp_path_factory) -> Path:
     return root
 
 
-def forge(path: Path, change) -> None:
-    """Change a group checkpoint's state.pt and give it a valid checksum again, as a forger would."""
-    state = torch.load(path / "state.pt", weights_only=True)
-    change(state)
-    torch.save(state, path / "state.pt")
-    digests = json.loads((path / checkpoint.MANIFEST).read_text())
-    digests["state.pt"] = hashlib.sha256((path / "state.pt").read_bytes()).hexdigest()
+def in_state(change) -> callable:
+    """A forgery of a group checkpoint's state.pt by `change`, for `reseal` to give valid checksums."""
+    def forge(path: Path) -> None:
+        state = torch.load(path / "state.pt", weights_only=True)
+        change(state)
+        torch.save(state, path / "state.pt")
+    return forge
+
+
+def frames_at(index: int) -> callable:
+    """A forgery of a group checkpoint's replay: every transition's observation at frame `index`."""
+    def forge(path: Path) -> None:
+        frame = np.load(path / "replay_frame.npy")
+        np.save(path / "replay_frame.npy", np.full_like(frame, index))
+    return forge
+
+
+def reseal(path: Path) -> None:
+    """Give a forged checkpoint valid checksums again, as a forger would."""
+    digests = {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in path.iterdir()
+               if f.name != checkpoint.MANIFEST}
     (path / checkpoint.MANIFEST).write_text(json.dumps(digests))
 
 
@@ -556,32 +571,36 @@ def resumed(spec: GroupSpec) -> list[str]:
 
 
 def set_in(key: str, value) -> callable:
-    return lambda state: state.__setitem__(key, value)
+    return in_state(lambda state: state.__setitem__(key, value))
 
 
 def first_eval(change) -> callable:
-    return lambda state: change(state["evals"][0][0])
+    return in_state(lambda state: change(state["evals"][0][0]))
 
 
 @pytest.mark.parametrize("change, said", [
     (set_in("step", 10**12), "step 1000000000000 is outside 0..400"),
     (set_in("step", -700), "step -700 is outside 0..400"),
     (set_in("step", 300), "step 300 is not where the last training episode of seed 0 ended, 100"),
-    (lambda s: s.__setitem__("evals", [{0: r} for r in s["evals"][0]] + [[]]), "evals of seed 0 must be a list"),
+    (in_state(lambda s: s.__setitem__("evals", [{0: r} for r in s["evals"][0]] + [[]])),
+     "evals of seed 0 must be a list"),
     (first_eval(lambda row: row.__setitem__("return", 999.0)), "evals of seed 0 disagree with evals.parquet"),
     (first_eval(lambda row: row.__setitem__("seed", 7)), "evals of seed 0 hold a row of another run"),
     (first_eval(lambda row: row.__setitem__("step", "0")), "evals of seed 0"),
     (set_in("episodes", [1]), "episodes must be a list of 2, one per seed"),
     (set_in("failed", {5: {"step": 0, "reason": "x"}}), "failed must map seed lanes 0..1"),
-    (lambda s: s["agent"].__setitem__("log_alpha", torch.zeros(1)), "log_alpha has shape (1,), not (2,)"),
-    (lambda s: s["replay"].__setitem__("size", 10**6), "do not fit its capacity 400"),
-    (lambda s: s["replay"].__setitem__("frame_count", torch.zeros(1, dtype=torch.int64)), "replay: frame_count is not"),
-    (lambda s: s.__setitem__("env_rng", s["env_rng"][:1]), "env_rng must be a list of 2, one per seed"),
+    (in_state(lambda s: s["agent"].__setitem__("log_alpha", torch.zeros(1))), "log_alpha has shape (1,), not (2,)"),
+    (in_state(lambda s: s["replay"].__setitem__("pos", 399)), "position 399 and size 100 do not fit its capacity 400"),
+    (in_state(lambda s: s["replay"].__setitem__("in_episode", torch.zeros(1, dtype=torch.bool))),
+     "replay: in_episode is not torch.bool of shape (2,)"),
+    (frames_at(10**6), "replay: frame indices outside its 406 frames"),
+    (in_state(lambda s: s.__setitem__("env_rng", s["env_rng"][:1])), "env_rng must be a list of 2, one per seed"),
 ])
 def test_a_checkpoint_that_disagrees_with_its_runs_is_skipped_with_a_warning(stopped_once, tmp_path, change, said):
     shutil.copytree(stopped_once, tmp_path / "results")
     spec = stopped(tmp_path / "results")
-    forge(spec.checkpoint_path, change)
+    change(spec.checkpoint_path)
+    reseal(spec.checkpoint_path)
     events = resumed(spec)
     warning = next(e for e in events if "does not hold this group's state" in e)
     assert said in warning and "starting from step 0" in warning
