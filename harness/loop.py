@@ -27,9 +27,7 @@ from harness.env import Env
 from harness.malloc import keep_freed_memory
 from harness.replay import Replay
 
-# 2: the replay keeps each observation once (frames); format 1 kept obs and next_obs.
-# 3: soft-value episodes (their rows and their envs' generators).
-# 4: the soft-value episodes' own policy noise (value_noise).
+# Raised whenever what a checkpoint holds changes; a checkpoint of another format is skipped, never misread.
 CHECKPOINT_FORMAT = 4
 
 
