@@ -361,6 +361,9 @@ def export(
 
     if dest.resolve() == directory.resolve():
         raise UserError(f"{dest} is the results folder itself; give another folder")
+    if dest.resolve().is_relative_to(directory.resolve()):
+        raise UserError(f"{dest} is inside the results folder {directory}; give a folder outside it")
+
     def kept(run: Path) -> bool:
         st = runstate.read(run)
         stopped = st["state"] in ("pending", "interrupted") and st["step"] > 0  # stopped, or killed, part-way

@@ -132,6 +132,17 @@ def test_export_partial_also_copies_stopped_runs_marked_so_without_a_policy(tiny
     pd.testing.assert_frame_equal(pd.read_parquet(copy / "evals.parquet"), pd.read_parquet(stopped / "evals.parquet"))
 
 
+@pytest.mark.parametrize("inside", ["runs", "runs/agent=sac/task=cartpole-swingup/seed=0"])
+def test_export_into_its_own_source_is_refused_and_writes_nothing(tiny_run, tmp_path, monkeypatch, capsys, inside):
+    out, _ = tiny_run
+    suite_dir = tmp_path / "smoke"
+    shutil.copytree(out / "smoke", suite_dir)
+    before = sorted(p.relative_to(suite_dir) for p in suite_dir.rglob("*"))
+    assert cli_main(monkeypatch, "export", str(suite_dir), str(suite_dir / inside), "--partial") == 2
+    one_line_error(capsys, "is inside the results folder")
+    assert sorted(p.relative_to(suite_dir) for p in suite_dir.rglob("*")) == before
+
+
 def test_dry_run_writes_nothing(tmp_path, monkeypatch, capsys):
     assert cli_main(monkeypatch, "run", "--suite", "dmc5", "--seeds", "5", "--dry-run", "--out", str(tmp_path)) == 0
     assert "20 run groups to train" in " ".join(capsys.readouterr().out.split())
