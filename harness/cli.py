@@ -297,8 +297,6 @@ def export(
 ) -> None:
     """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit);
     checkpoints, policies and recordings stay behind. Safe to repeat as more runs finish."""
-    if dest.resolve() == directory.resolve():
-        raise UserError(f"{dest} is the results folder itself; give another folder")
     copied, left = store.export_done(directory, dest, lambda run: runstate.state(run) == "done")
     size = sum(f.stat().st_size for run in copied for f in run.iterdir()) / 1e6
     console.print(f"copied {len(copied)} done runs ({size:.1f} MB) to {dest}; left out {len(left)} not done",

@@ -70,7 +70,9 @@ def acquire(run: Path) -> dict | None:
         if owner is not None and (owner["host"], owner["pid"]) != (mine["host"], mine["pid"]):
             return owner
         tmp = path.with_name(f".{NAME}.{os.getpid()}")
-        fd = os.open(tmp, os.O_CREAT | os.O_TRUNC | os.O_WRONLY, 0o666)  # os.open's default, 0o777, makes it executable
+        # 0o666: os.open's default, 0o777, makes it executable. O_NOFOLLOW: a link planted at this
+        # predictable name must not have the lock written through it.
+        fd = os.open(tmp, os.O_CREAT | os.O_TRUNC | os.O_WRONLY | os.O_NOFOLLOW, 0o666)
         with os.fdopen(fd, "w") as f:
             f.write(json.dumps(mine))
         os.replace(tmp, path)

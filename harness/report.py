@@ -1334,7 +1334,8 @@ def merge(directories: list[Path], agents: list[str] | None = None) -> tuple[
 def write_report(directories: Path | list[Path], out: Path, band: str = "ci", per_seed: bool = False, seed: int = 0,
                  reps: int = 2000, ylim: str = "task", agents: list[str] | None = None) -> Path:
     """Read one or more results folders and write report.md, figures/ and tables/ under `out`
-    (only `agents`' runs, where given)."""
+    (only `agents`' runs, where given). The whole report is written before any of it reaches
+    `out` (`store.staged`): a full disk leaves the previous report there whole."""
     if band not in BANDS:
         raise UserError(f"--band must be one of {', '.join(BANDS)}, got {band!r}")
     if ylim not in YLIMS:
@@ -1343,9 +1344,19 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         raise UserError(f"--reps must be positive, got {reps}")
     directories = [Path(d) for d in (directories if isinstance(directories, list) else [directories])]
     out = Path(out)
+    store.check_output(out)
     runs, rows, renamed = merge(directories, agents)
+    with store.staged(out) as folder:
+        compose(folder, directories, runs, rows, renamed, band, per_seed, seed, reps, ylim)
+    return out / "report.md"
+
+
+def compose(folder: Path, directories: list[Path], runs: pd.DataFrame, rows: dict[str, pd.DataFrame],
+            renamed: dict[str, tuple[list[str], list[str]]], band: str, per_seed: bool, seed: int, reps: int,
+            ylim: str) -> None:
+    """Write report.md, figures/ and tables/ of merged runs (`merge`) into `folder`."""
     evals, train, values = rows["evals"], rows["train"], rows["values"]
-    figures, tables = out / "figures", out / "tables"
+    figures, tables = folder / "figures", folder / "tables"
     tables.mkdir(parents=True, exist_ok=True)
     written = {"runs": runs}
     protocol = shared_protocol(runs)
@@ -1452,6 +1463,4 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
     for name, table in written.items():
         table.to_csv(tables / f"{name}.csv", index=False)
     md += ["Tables: " + ", ".join(f"[{name}.csv](tables/{name}.csv)" for name in written), ""]
-    path = out / "report.md"
-    path.write_text("\n".join(md))
-    return path
+    (folder / "report.md").write_text("\n".join(md))

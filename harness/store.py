@@ -7,10 +7,13 @@
     <root>/<suite>/checkpoints/<agent>_<task>_seeds=<s,...>/
     <root>/<suite>/logs/<agent>_<task>.log
 
-Every file is written to a temporary file in the same folder and moved into place with
-os.replace, so a reader (or a crash) sees the old file or the new one, never half of one.
+Every file but a log (appended to) is written to a temporary file in the same folder and moved
+into place with os.replace, so a reader (or a crash) sees the old file or the new one, never
+half of one. What writes many files at once (`export`, a report) writes them all into a folder
+of their own first (`staged`), so that a failure part-way leaves the destination as it was.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -18,9 +21,10 @@ import platform
 import re
 import shutil
 import subprocess
+import tempfile
 import uuid
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
 
@@ -209,12 +213,16 @@ def git_commit() -> str | None:
 
 
 def check_tree(root: Path) -> None:
-    """Refuse a results folder that holds a symlink leading outside it.
+    """Refuse a results folder that holds a symlink leading outside it, or one that stands for
+    anything but a file the harness only reads.
 
     Results folders are shared, downloaded and committed: a link in one (a run folder, a
     config.json, a log) would make a command read, write or delete files elsewhere on this
-    machine. Every command checks the folders it touches with this before it reads or writes
-    anything in them. Links that stay inside the folder are followed as usual.
+    machine, and a linked folder that stays inside (`seed=1` to `seed=0`) would make it replace
+    one run's files with another's. Every command checks the folders it touches with this
+    before it reads or writes anything in them. A link to a file that stays inside is read as
+    the file; writing a file replaces the link (`atomic_write`), never what it points to. Logs
+    are the exception, appended to in place, so a linked log is refused too.
     """
     root = Path(root)
     if not root.exists():
@@ -228,6 +236,21 @@ def check_tree(root: Path) -> None:
                 if not target.is_relative_to(top):
                     raise UserError(f"{path} is a symlink to {target}, outside {root}; the harness follows no link "
                                     "out of a results folder: remove it, or copy what it points to")
+                if not path.is_file() or path.parent.name == "logs":
+                    raise UserError(f"{path} is a symlink to {target}; the harness writes into a results folder's "
+                                    "folders and logs and never through a link: make it a copy of its own, or "
+                                    "remove it")
+
+
+def check_output(folder: Path) -> None:
+    """Refuse a folder to write into (a report's, an export's) that is a file or a link, or that
+    holds links `check_tree` refuses: one command's output must not land in another's folder."""
+    folder = Path(folder)
+    if folder.is_symlink():
+        raise UserError(f"{folder} is a symlink to {folder.resolve()}; give the folder it points to, or another")
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"{folder} is a file; give a folder to write into")
+    check_tree(folder)
 
 
 RUN_PARTS = re.compile(r"agent=([A-Za-z0-9][A-Za-z0-9_.-]*)/task=([a-z0-9_]+-[a-z0-9_]+)/seed=(0|[1-9][0-9]*)")
@@ -267,29 +290,78 @@ LATER_FILES = ("values.parquet",)  # results files of runs made since they exist
 SCHEMAS = {"evals": EVAL_SCHEMA, "train": TRAIN_SCHEMA, "values": VALUE_SCHEMA}
 
 
+@contextlib.contextmanager
+def staged(dest: Path) -> Iterator[Path]:
+    """A new hidden folder in `dest` to write files into. When the block ends, every file written
+    there moves to the same place under `dest`, replacing what is there (a link there is replaced,
+    never written through); where the block fails writing (a full disk), what it wrote is deleted,
+    `dest` is as it was, and a UserError says so.
+
+    The files are complete and synced before the first one moves, and a move writes no data, so
+    a full disk cannot tear what `dest` holds. A kill during the moves can leave some files new
+    and others old; the command that wrote them can be run again.
+    """
+    dest = Path(dest)
+    made = not dest.exists()
+    stage = None
+    try:
+        try:
+            dest.mkdir(parents=True, exist_ok=True)
+            stage = Path(tempfile.mkdtemp(prefix=".staged-", dir=dest))
+            yield stage
+            files = sorted(p.relative_to(stage) for p in stage.rglob("*") if not p.is_dir())
+            for rel in files:
+                with open(stage / rel, "rb+") as f:
+                    os.fsync(f.fileno())
+        except OSError as e:
+            raise UserError(f"cannot write {dest}: {e.strerror or e}; nothing there was changed") from None
+        in_the_way = [dest / part for rel in files for part in rel.parents[:-1]
+                      if (dest / part).exists() and not (dest / part).is_dir()]
+        in_the_way += [dest / rel for rel in files if (dest / rel).is_dir()]
+        if in_the_way:
+            raise UserError(f"{in_the_way[0]} is in the way of a file to write there; nothing there was changed")
+        moved = 0
+        try:
+            for rel in files:
+                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(stage / rel, dest / rel)
+                moved += 1
+        except OSError as e:
+            raise UserError(f"cannot move files into {dest} ({e.strerror}): {moved} of {len(files)} are in place; "
+                            "run the same command again") from None
+    finally:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+        if made and dest.is_dir() and not any(dest.iterdir()):
+            dest.rmdir()
+
+
 def export_done(root: Path, dest: Path, done: Callable[[Path], bool]) -> tuple[list[Path], list[Path]]:
     """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
     policies and recordings behind: what a results commit needs. Returns (copied, not done) runs;
     a done run missing one of the files is left out with a warning naming it. `done(run)` says
-    whether a run is done: runstate's to decide, and runstate imports this module."""
-    if Path(dest).exists() and not Path(dest).is_dir():
-        raise UserError(f"{dest} is a file; export writes a folder of runs, give a folder")
-    check_tree(dest)
+    whether a run is done: runstate's to decide, and runstate imports this module. Every file is
+    copied before any reaches `dest` (`staged`)."""
+    check_output(dest)
+    if Path(dest).exists() and Path(root).exists() and os.path.samefile(dest, root):
+        raise UserError(f"{dest} is the results folder {root} itself; give another folder")
     copied, left = [], []
-    for run in run_dirs(root):
-        if not done(run):
-            left.append(run)
-            continue
-        missing = [name for name in RESULT_FILES if not (run / name).is_file()]
-        if missing:
-            warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
-            left.append(run)
-            continue
-        target = Path(dest) / run.relative_to(root)
-        target.mkdir(parents=True, exist_ok=True)
-        for name in RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file()):
-            shutil.copyfile(run / name, target / name)
-        copied.append(target)
+    runs = run_dirs(root)
+    with staged(dest) as stage:
+        for run in runs:
+            if not done(run):
+                left.append(run)
+                continue
+            missing = [name for name in RESULT_FILES if not (run / name).is_file()]
+            if missing:
+                warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
+                left.append(run)
+                continue
+            target = stage / run.relative_to(root)
+            target.mkdir(parents=True)
+            for name in RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file()):
+                shutil.copyfile(run / name, target / name)
+            copied.append(Path(dest) / run.relative_to(root))
     return copied, left
 
 

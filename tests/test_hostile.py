@@ -2,6 +2,7 @@
 right are refused before anything trains, and broken files are named in one line, never a
 traceback. Grouped by class, as the red-team pass that found them."""
 
+import errno
 import json
 import multiprocessing as mp
 import os
@@ -9,6 +10,7 @@ import resource
 import shutil
 import signal
 import subprocess
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -332,3 +334,159 @@ def test_a_leftover_checkpoint_of_a_done_group_is_removed_by_the_next_run(traine
     assert cli_main(monkeypatch, *RUN, "--out", str(root)) == 0
     assert "left behind by a group whose runs are done" in capsys.readouterr().out
     assert not torn.exists()
+
+
+def tree(folder):
+    """Every file under `folder` (links as links) with its bytes: to show that a command changed nothing."""
+    return {p.relative_to(folder): os.readlink(p) if p.is_symlink() else p.read_bytes()
+            for p in sorted(folder.rglob("*")) if p.is_symlink() or p.is_file()}
+
+
+def report_args(root, out):
+    return ["report", str(root / "smoke"), "--out", str(out), "--reps", "50"]
+
+
+# -- issue 40, cause 2: report writes nothing through a link in its output folder -----------------
+
+@pytest.mark.parametrize("name", ["report.md", "figures", "tables"])
+def test_report_refuses_an_output_folder_linked_outside(trained, tmp_path, monkeypatch, capsys, name):
+    target, out = outside(tmp_path), tmp_path / "report"
+    out.mkdir()
+    (out / name).symlink_to(target / "precious.txt" if name == "report.md" else target)
+    assert cli_main(monkeypatch, *report_args(trained, out)) == 2
+    one_line_error(capsys, name, "outside")
+    assert tree(target) == {Path("precious.txt"): b"keep me"}
+
+
+def test_a_report_replaces_a_link_inside_its_folder_never_what_it_points_to(trained, tmp_path, monkeypatch):
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "README.md").write_text("keep me")
+    (out / "report.md").symlink_to("README.md")
+    assert cli_main(monkeypatch, *report_args(trained, out)) == 0
+    assert (out / "README.md").read_text() == "keep me"
+    assert not (out / "report.md").is_symlink() and (out / "report.md").read_text().startswith("# Report")
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "figures", "report.md", "tables"]
+
+
+# -- issue 40, cause 3: a folder the harness writes is never a link, even one that stays inside ----
+
+@pytest.mark.parametrize("force", [False, True])
+def test_a_run_folder_linked_to_another_run_is_refused_and_neither_changes(trained, tmp_path, monkeypatch, capsys,
+                                                                          force):
+    root = copy_of(trained, tmp_path)
+    seed0 = store.run_dir(root, "smoke", "sac", TASK, 0)
+    seed0.with_name("seed=1").symlink_to("seed=0", target_is_directory=True)
+    before = tree(seed0)
+    run = [*RUN[:RUN.index("--seeds")], "--seed-list", "1", *RUN[RUN.index("--seeds") + 2:]]
+    assert cli_main(monkeypatch, *run, "--out", str(root), *(["--force"] if force else [])) == 2
+    one_line_error(capsys, "seed=1 is a symlink", "never through a link")
+    assert tree(seed0) == before
+
+
+@pytest.mark.parametrize("link", ["policy", "rollouts", "checkpoints", "logs", "a log", "a checkpoint"])
+def test_folders_and_logs_linked_inside_the_results_folder_are_refused(trained, tmp_path, monkeypatch, capsys, link):
+    root = copy_of(trained, tmp_path)
+    run, suite_dir = store.run_dir(root, "smoke", "sac", TASK, 0), root / "smoke"
+    spare = suite_dir / "spare"
+    spare.mkdir()
+    (spare / "config.json").write_text("keep me")
+    where = {"policy": run / "policy", "rollouts": run / "rollouts", "checkpoints": suite_dir / "checkpoints",
+             "logs": suite_dir / "logs", "a log": store.log_path(root, "smoke", "sac", TASK),
+             "a checkpoint": store.checkpoint_dir(root, "smoke", "sac", TASK, [0])}[link]
+    shutil.rmtree(where, ignore_errors=True)
+    where.parent.mkdir(parents=True, exist_ok=True)
+    where.symlink_to(spare / "config.json" if link == "a log" else spare)
+    for args in (["status", str(suite_dir)], report_args(root, tmp_path / "r"),
+                 ["export", str(suite_dir), str(tmp_path / "e")], RUN + ["--out", str(root), "--force"]):
+        assert cli_main(monkeypatch, *args) == 2
+        one_line_error(capsys, f"{where} is a symlink", "never through a link")
+    assert tree(spare) == {Path("config.json"): b"keep me"}
+    assert not (tmp_path / "r").exists() and not (tmp_path / "e").exists()
+
+
+def test_a_link_planted_where_the_lock_is_written_is_not_written_through(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    before = (run / "config.json").read_bytes()
+    (run / f".{lock.NAME}.{os.getpid()}").symlink_to("config.json")  # the name this process writes the lock at
+    assert cli_main(monkeypatch, *RUN, "--out", str(root), "--force") == 2
+    one_line_error(capsys, f"cannot write results under {run}")
+    assert (run / "config.json").read_bytes() == before
+
+
+@pytest.mark.parametrize("command", ["report", "export"])
+def test_an_output_folder_that_is_a_link_to_another_is_refused(trained, tmp_path, monkeypatch, capsys, command):
+    other, out = tmp_path / "other", tmp_path / "out"
+    other.mkdir()
+    (other / "report.md").write_text("keep me")
+    out.symlink_to(other, target_is_directory=True)
+    args = report_args(trained, out) if command == "report" else ["export", str(trained / "smoke"), str(out)]
+    assert cli_main(monkeypatch, *args) == 2
+    one_line_error(capsys, f"{out} is a symlink to {other.resolve()}")
+    assert tree(other) == {Path("report.md"): b"keep me"}
+
+
+# -- issue 40, cause 9: a full disk or an odd destination never leaves half an export or report ----
+
+def full_disk_on(calls: int, write):
+    """`write(source, destination)` that fails as a full disk does on call number `calls` (from 1),
+    after writing half of what it was given."""
+    count = {"n": 0}
+
+    def fail_part_way(*args, **kwargs):
+        count["n"] += 1
+        if count["n"] < calls:
+            return write(*args, **kwargs)
+        Path(args[1]).write_bytes(b"torn")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    return fail_part_way
+
+
+def test_a_full_disk_during_export_leaves_the_destination_as_it_was(trained, tmp_path, monkeypatch, capsys):
+    dest, real = tmp_path / "export", shutil.copyfile
+    monkeypatch.setattr(shutil, "copyfile", full_disk_on(4, real))  # the 4th file: train.parquet
+    assert cli_main(monkeypatch, "export", str(trained / "smoke"), str(dest)) == 2
+    one_line_error(capsys, f"cannot write {dest}: No space left on device", "nothing there was changed")
+    assert not dest.exists()
+    monkeypatch.setattr(shutil, "copyfile", real)
+    assert cli_main(monkeypatch, "export", str(trained / "smoke"), str(dest)) == 0
+    exported = tree(dest)
+    assert len(exported) == len(store.RESULT_FILES) + len(store.LATER_FILES)
+    monkeypatch.setattr(shutil, "copyfile", full_disk_on(4, real))
+    assert cli_main(monkeypatch, "export", str(trained / "smoke"), str(dest)) == 2
+    one_line_error(capsys, "No space left on device")
+    assert tree(dest) == exported
+
+
+def test_a_full_disk_during_report_leaves_the_previous_report_whole(trained, tmp_path, monkeypatch, capsys):
+    from matplotlib.figure import Figure
+
+    out = tmp_path / "report"
+    for name, text in [("report.md", "old report"), ("figures/learning_curves.png", "old figure"),
+                       ("tables/runs.csv", "old table")]:
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(text)
+    before = tree(out)
+    monkeypatch.setattr(Figure, "savefig", full_disk_on(3, Figure.savefig))  # the second figure's PNG
+    assert cli_main(monkeypatch, *report_args(trained, out)) == 2
+    one_line_error(capsys, f"cannot write {out}: No space left on device", "nothing there was changed")
+    assert tree(out) == before
+    assert sorted(p.name for p in out.iterdir()) == ["figures", "report.md", "tables"]  # no staging folder left
+
+
+def test_export_onto_its_own_source_by_another_path_is_refused(trained, tmp_path, monkeypatch, capsys):
+    """A bind mount of the source is another path to the same folder that resolving does not see
+    through. Without root, the test makes one of a link that the harness is told is no link and
+    resolves to itself, as a bind mount's path does."""
+    source = trained / "smoke"
+    bound = tmp_path / "bound"
+    bound.symlink_to(source, target_is_directory=True)
+    is_symlink, resolve = Path.is_symlink, Path.resolve
+    monkeypatch.setattr(Path, "is_symlink", lambda p: False if p == bound else is_symlink(p))
+    monkeypatch.setattr(Path, "resolve", lambda p, strict=False: p.absolute() if p == bound else resolve(p, strict))
+    before = tree(source)
+    assert cli_main(monkeypatch, "export", str(source), str(bound)) == 2
+    one_line_error(capsys, f"{bound} is the results folder {source} itself")
+    assert tree(source) == before
+
