@@ -381,6 +381,12 @@ def record_rollouts(players: dict[str, Player], path: Path, application_id: str,
     (`precision.autocast`), so that a bf16 run's policy acts as it did when it was evaluated. Give
     every env the same seed to compare agents from the same initial states.
     """
+    if path.is_dir():
+        raise UserError(f"{path} is a folder where the recording goes: move it, or give --out another file")
+    blocked = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocked is not None:
+        raise UserError(f"{blocked} is a file where the folder of the recording {path} goes: move it, or give "
+                        "--out another file")
     began = time.perf_counter()
     envs = [env for _, env, _ in players.values()]
     camera = camera_available(envs[0])

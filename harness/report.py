@@ -1342,6 +1342,8 @@ def write_report(directories: Path | list[Path], out: Path, band: str = "ci", pe
         raise UserError(f"--ylim must be one of {', '.join(YLIMS)}, got {ylim!r}")
     if reps <= 0:
         raise UserError(f"--reps must be positive, got {reps}")
+    if seed < 0:
+        raise UserError(f"--seed must not be negative (numpy seeds the bootstrap with it), got {seed}")
     directories = [Path(d) for d in (directories if isinstance(directories, list) else [directories])]
     out = Path(out)
     store.check_output(out)

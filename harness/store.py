@@ -84,9 +84,14 @@ def policy_path(run: Path, step: int) -> Path:
     return Path(run) / "policy" / f"step_{step}.pt"
 
 
+POLICY_NAME = re.compile(r"step_(0|[1-9][0-9]*)\.pt")
+
+
 def policy_steps(run: Path) -> list[int]:
-    """Steps at which `run` saved a policy, ascending."""
-    return sorted(int(p.stem.removeprefix("step_")) for p in (Path(run) / "policy").glob("step_*.pt"))
+    """Steps at which `run` saved a policy, ascending. What the harness does not write there (a
+    `step_final.pt`, a folder) is no saved policy."""
+    found = (POLICY_NAME.fullmatch(p.name) for p in (Path(run) / "policy").glob("step_*.pt") if p.is_file())
+    return sorted(int(m[1]) for m in found if m)
 
 
 def rollout_path(run: Path, step: int) -> Path:
@@ -288,6 +293,11 @@ def run_dirs(root: Path) -> list[Path]:
 RESULT_FILES = ("config.json", "status.json", "evals.parquet", "train.parquet")
 LATER_FILES = ("values.parquet",)  # results files of runs made since they exist: copied where present
 SCHEMAS = {"evals": EVAL_SCHEMA, "train": TRAIN_SCHEMA, "values": VALUE_SCHEMA}
+# Rows read from one run's evals, train or values file. Our longest runs write about 3,000 (3M steps:
+# 301 evaluations of 10 episodes, 3,000 training episodes). A report's time grows faster than the
+# evaluations it reads: 20,000 of one run take it about 90 s of CPU time; 100,000 did not finish
+# in 15 minutes on a busy machine.
+MAX_ROWS = 20_000
 
 
 @contextlib.contextmanager
@@ -387,8 +397,8 @@ def impossible_values(frame: pd.DataFrame) -> str | None:
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
     """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame.
 
-    A file that cannot be read, or lacks the schema's columns, is left out with a one-line
-    warning naming it: one broken run must not cost a report over a hundred.
+    A file that cannot be read, lacks the schema's columns or holds more than MAX_ROWS rows is left
+    out with a one-line warning naming it: one broken run must not cost a report over a hundred.
     """
     schema = SCHEMAS[kind]
     frames = []
@@ -397,9 +407,14 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if not path.exists():
             continue
         try:
-            frame = pq.read_table(path).to_pandas()
+            size = pq.read_metadata(path).num_rows
+            frame = pq.read_table(path).to_pandas() if size <= MAX_ROWS else None
         except (OSError, pa.ArrowException) as e:
             warnings.warn(f"{path}: unreadable parquet ({str(e).splitlines()[0]}); left out", stacklevel=2)
+            continue
+        if frame is None:
+            warnings.warn(f"{path}: {size:,} rows, more than the {MAX_ROWS:,} read from one run's file; left out",
+                          stacklevel=2)
             continue
         missing = [f.name for f in schema if f.name not in frame.columns]
         if missing:

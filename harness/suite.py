@@ -22,6 +22,7 @@ a results folder or a recording's entity path cannot hold ':'.
 """
 
 import itertools
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ from harness.errors import UserError, unknown
 
 SUITES_DIR = Path(__file__).resolve().parent.parent / "suites"
 MAX_SEEDS = 1000  # seeds of one run; each is a lane in memory
+MAX_VARIANTS = 1000  # variants and sweep members of a suite: each is checked as it loads, a grid multiplies
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 TOP_KEYS = {"description", "agents", "tasks", "seeds", "settings", "task", "agent", "variant", "sweep"}
 
@@ -160,6 +162,12 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
                 raise UserError(f"{where} [sweep.{name}]: {key} must be a non-empty list of values, got {values!r}")
             if len(set(map(repr, values))) != len(values):
                 raise UserError(f"{where} [sweep.{name}]: {key} lists a value twice")
+        grid = math.prod(len(values) for values in table.values())
+        if len(variants) + grid > MAX_VARIANTS:
+            sizes = " × ".join(f"{len(values):,} {key}" for key, values in table.items())
+            before = f", beside {len(variants):,} defined before it" if variants else ""
+            raise UserError(f"{where} [sweep.{name}]: a grid of {grid:,} members ({sizes}){before}; a suite holds "
+                            f"at most {MAX_VARIANTS:,} variants and sweep members")
         sweeps[name] = []
         for combo in itertools.product(*([(k, v) for v in vs] for k, vs in table.items())):
             member = run_name(str(base)) + "".join(f".{k}-{value_name(v)}" for k, v in combo)

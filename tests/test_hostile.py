@@ -490,3 +490,58 @@ def test_export_onto_its_own_source_by_another_path_is_refused(trained, tmp_path
     one_line_error(capsys, f"{bound} is the results folder {source} itself")
     assert tree(source) == before
 
+
+# -- issue 40, cause 11: smaller cases --------------------------------------------------------------
+
+def test_report_refuses_a_negative_seed_and_an_out_that_is_a_file(trained, tmp_path, monkeypatch, capsys):
+    assert cli_main(monkeypatch, *report_args(trained, tmp_path / "r"), "--seed", "-1") == 2
+    one_line_error(capsys, "--seed must not be negative", "got -1")
+    (tmp_path / "afile").write_text("keep me")
+    assert cli_main(monkeypatch, *report_args(trained, tmp_path / "afile")) == 2
+    one_line_error(capsys, "afile is a file")
+    assert (tmp_path / "afile").read_text() == "keep me" and not (tmp_path / "r").exists()
+
+
+def test_record_passes_over_policy_files_the_harness_did_not_name(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    policies = store.run_dir(root, "smoke", "sac", TASK, 0) / "policy"
+    for name in ("step_final.pt", "step_0500.pt"):
+        shutil.copyfile(policies / "step_400.pt", policies / name)
+    (policies / "step_600.pt").mkdir()
+    assert store.policy_steps(policies.parent) == [400]
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 0
+    assert "step_400.rrd" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("blocked", ["rollouts/step_400.rrd", "rollouts"])
+def test_record_refuses_a_rollout_path_that_is_a_folder_or_under_a_file(trained, tmp_path, monkeypatch, capsys,
+                                                                        blocked):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    shutil.rmtree(run / "rollouts", ignore_errors=True)
+    if blocked == "rollouts":
+        (run / "rollouts").write_text("keep me")
+    else:
+        (run / blocked).mkdir(parents=True)
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    one_line_error(capsys, f"{run / blocked} is a {'file' if blocked == 'rollouts' else 'folder'}")
+
+
+@pytest.mark.parametrize("shape", [(2, 501), (1000, 1000)], ids=["2x501", "1000x1000"])
+def test_a_sweep_grid_past_the_limit_is_refused_at_once(tmp_path, monkeypatch, capsys, shape):
+    alphas = ", ".join(f"{0.001 * (i + 1):g}" for i in range(shape[0]))
+    taus = ", ".join(f"{1e-5 * (i + 1):g}" for i in range(shape[1]))
+    path = tmp_path / "grid.toml"
+    path.write_text(f'tasks = ["{TASK}"]\n[sweep.grid]\nbase = "sac-fixed"\nalpha = [{alphas}]\ntau = [{taus}]\n')
+    assert cli_main(monkeypatch, "run", "--suite", str(path), "--out", str(tmp_path / "out"), "--dry-run") == 2
+    one_line_error(capsys, f"a grid of {shape[0] * shape[1]:,} members", f"at most {suite.MAX_VARIANTS:,}")
+
+
+def test_a_parquet_of_more_rows_than_a_run_writes_is_left_out_with_its_size(trained, tmp_path):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    rows = pd.read_parquet(path)
+    big = rows.loc[rows.index.repeat(store.MAX_ROWS // len(rows) + 1)].head(store.MAX_ROWS + 1)
+    store.write_rows(path, big.to_dict("records"), store.EVAL_SCHEMA)
+    with pytest.warns(UserWarning, match=f"evals.parquet: {store.MAX_ROWS + 1:,} rows, more than the"):
+        assert store.load(root / "smoke", "evals").empty
