@@ -369,9 +369,14 @@ def export(
         stopped = st["state"] in ("pending", "interrupted") and st["step"] > 0  # stopped, or killed, part-way
         return st["state"] == "done" or (partial and stopped)
 
-    copied, left = store.export_done(directory, dest, kept)
+    policies = []
+
+    def add_policy(run: Path, target: Path) -> None:
+        if runstate.state(run) == "done" and (path := policy.export(run, target)):
+            policies.append(path)
+
+    copied, left = store.export_done(directory, dest, kept, add_policy)
     done = [run for run in copied if runstate.state(run) == "done"]
-    policies = [p for p in (policy.export(directory / run.relative_to(dest), run) for run in done) if p]
     size = sum(f.stat().st_size for run in copied for f in run.rglob("*") if f.is_file()) / 1e6
     stopped = f" and {len(copied) - len(done)} partial (stopped part-way)" if partial else ""
     console.print(f"copied {len(done)} done runs{stopped} ({size:.1f} MB) with {len(policies)} final policies to "

@@ -74,8 +74,8 @@ def critic_saved(run: Path, step: int) -> bool:
 
 
 def export(run: Path, target: Path) -> Path | None:
-    """Write `run`'s final policy into `target`, its exported copy, as the actor only (harness/policyfile.py),
-    in place of any other step's; None where the run saved none, or (with a warning) where it cannot be read."""
+    """Write `run`'s final policy into `target`, its exported copy, as the actor only (harness/policyfile.py);
+    None where the run saved none, or (with a warning) where it cannot be read."""
     if not store.policy_steps(run):
         return None
     try:
@@ -92,7 +92,4 @@ def export(run: Path, target: Path) -> Path | None:
     env = Env(meta["task"], 0, meta["config"]["episode_steps"], meta["config"]["action_repeat"])
     path = store.policy_path(target, step, policyfile.SUFFIX)
     policyfile.write(path, actor, meta, step, env.obs_dim, env.act_dim)
-    for stale in (target / "policy").glob(f"step_*{policyfile.SUFFIX}"):
-        if stale != path:
-            stale.unlink()
     return path

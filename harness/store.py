@@ -8,10 +8,13 @@
     <root>/<suite>/checkpoints/<agent>_<task>_seeds=<s,...>/
     <root>/<suite>/logs/<agent>_<task>.log
 
-Every file is written to a temporary file in the same folder and moved into place with
-os.replace, so a reader (or a crash) sees the old file or the new one, never half of one.
+Every file but a log (appended to) is written to a temporary file in the same folder and moved
+into place with os.replace, so a reader (or a crash) sees the old file or the new one, never
+half of one. What writes many files at once (`export`, a report) writes them all into a folder
+of their own first (`staged`), so that a failure part-way leaves the destination as it was.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -19,9 +22,10 @@ import platform
 import re
 import shutil
 import subprocess
+import tempfile
 import uuid
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from importlib import metadata
 from pathlib import Path
 
@@ -102,16 +106,19 @@ def policy_path(run: Path, step: int, suffix: str = ".pt") -> Path:
     return Path(run) / "policy" / f"step_{step}{suffix}"
 
 
+POLICY_NAME = re.compile(r"step_(0|[1-9][0-9]*)(\.pt|\.safetensors)")
+
+
 def policy_steps(run: Path) -> list[int]:
-    """Steps at which `run` saved a policy, of either kind, ascending."""
-    found = (re.fullmatch(r"step_(0|[1-9][0-9]*)", p.stem) for p in (Path(run) / "policy").glob("step_*")
-             if p.suffix in POLICY_SUFFIXES)
+    """Steps at which `run` saved a policy, of either kind, ascending. What the harness does not
+    write there (a `step_final.pt`, a folder) is no saved policy."""
+    found = (POLICY_NAME.fullmatch(p.name) for p in (Path(run) / "policy").glob("step_*") if p.is_file())
     return sorted({int(m[1]) for m in found if m})
 
 
 def policy_file(run: Path, step: int) -> Path | None:
     """The policy file `run` saved at `step`, its own before an export's, or None."""
-    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).exists()), None)
+    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).is_file()), None)
 
 
 def rollout_path(run: Path, step: int) -> Path:
@@ -296,12 +303,16 @@ def git_commit() -> str | None:
 
 
 def check_tree(root: Path) -> None:
-    """Refuse a results folder that holds a symlink leading outside it.
+    """Refuse a results folder that holds a symlink leading outside it, or one that stands for
+    anything but a file the harness only reads.
 
     Results folders are shared, downloaded and committed: a link in one (a run folder, a
     config.json, a log) would make a command read, write or delete files elsewhere on this
-    machine. Every command checks the folders it touches with this before it reads or writes
-    anything in them. Links that stay inside the folder are followed as usual.
+    machine, and a linked folder that stays inside (`seed=1` to `seed=0`) would make it replace
+    one run's files with another's. Every command checks the folders it touches with this
+    before it reads or writes anything in them. A link to a file that stays inside is read as
+    the file; writing a file replaces the link (`atomic_write`), never what it points to. Logs
+    are the exception, appended to in place, so a linked log is refused too.
     """
     root = Path(root)
     if not root.exists():
@@ -315,6 +326,21 @@ def check_tree(root: Path) -> None:
                 if not target.is_relative_to(top):
                     raise UserError(f"{path} is a symlink to {target}, outside {root}; the harness follows no link "
                                     "out of a results folder: remove it, or copy what it points to")
+                if not path.is_file() or path.parent.name == "logs":
+                    raise UserError(f"{path} is a symlink to {target}; the harness writes into a results folder's "
+                                    "folders and logs and never through a link: make it a copy of its own, or "
+                                    "remove it")
+
+
+def check_output(folder: Path) -> None:
+    """Refuse a folder to write into (a report's, an export's) that is a file or a link, or that
+    holds links `check_tree` refuses: one command's output must not land in another's folder."""
+    folder = Path(folder)
+    if folder.is_symlink():
+        raise UserError(f"{folder} is a symlink to {folder.resolve()}; give the folder it points to, or another")
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"{folder} is a file; give a folder to write into")
+    check_tree(folder)
 
 
 # The one rule for a name that becomes a folder's (a suite's, an agent's, a variant's): ASCII, so that
@@ -356,32 +382,94 @@ def run_dirs(root: Path) -> list[Path]:
 RESULT_FILES = ("config.json", "status.json", "evals.parquet", "train.parquet")
 LATER_FILES = ("values.parquet",)  # results files of runs made since they exist: copied where present
 SCHEMAS = {"evals": EVAL_SCHEMA, "train": TRAIN_SCHEMA, "values": VALUE_SCHEMA}
+# Rows read from one run's evals, train or values file. Our longest runs write about 3,000 (3M steps:
+# 301 evaluations of 10 episodes, 3,000 training episodes). A report's time grows faster than the
+# evaluations it reads: 20,000 of one run take it about 90 s of CPU time; 100,000 did not finish
+# in 15 minutes on a busy machine.
+MAX_ROWS = 20_000
 
 
-def export_done(root: Path, dest: Path, done: Callable[[Path], bool]) -> tuple[list[Path], list[Path]]:
+@contextlib.contextmanager
+def staged(dest: Path) -> Iterator[Path]:
+    """A new hidden folder in `dest` to write files into. When the block ends, every file written
+    there moves to the same place under `dest`, replacing what is there (a link there is replaced,
+    never written through); where the block fails writing (a full disk), what it wrote is deleted,
+    `dest` is as it was, and a UserError says so.
+
+    The files are complete and synced before the first one moves, and a move writes no data, so
+    a full disk cannot tear what `dest` holds. A kill during the moves can leave some files new
+    and others old; the command that wrote them can be run again.
+    """
+    dest = Path(dest)
+    made = not dest.exists()
+    stage = None
+    try:
+        try:
+            dest.mkdir(parents=True, exist_ok=True)
+            stage = Path(tempfile.mkdtemp(prefix=".staged-", dir=dest))
+            yield stage
+            files = sorted(p.relative_to(stage) for p in stage.rglob("*") if not p.is_dir())
+            for rel in files:
+                with open(stage / rel, "rb+") as f:
+                    os.fsync(f.fileno())
+        except OSError as e:
+            raise UserError(f"cannot write {dest}: {e.strerror or e}; nothing there was changed") from None
+        in_the_way = [dest / part for rel in files for part in rel.parents[:-1]
+                      if (dest / part).exists() and not (dest / part).is_dir()]
+        in_the_way += [dest / rel for rel in files if (dest / rel).is_dir()]
+        if in_the_way:
+            raise UserError(f"{in_the_way[0]} is in the way of a file to write there; nothing there was changed")
+        moved = 0
+        try:
+            for rel in files:
+                (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(stage / rel, dest / rel)
+                moved += 1
+        except OSError as e:
+            raise UserError(f"cannot move files into {dest} ({e.strerror}): {moved} of {len(files)} are in place; "
+                            "run the same command again") from None
+    finally:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+        if made and dest.is_dir() and not any(dest.iterdir()):
+            dest.rmdir()
+
+
+def export_done(root: Path, dest: Path, done: Callable[[Path], bool],
+                add: Callable[[Path, Path], object] = lambda run, target: None) -> tuple[list[Path], list[Path]]:
     """Copy each done run's RESULT_FILES to the same place under `dest`, leaving checkpoints,
-    policy files and recordings behind: what a results commit needs (`policy.export` adds each
-    run's final actor, converted). Returns (copied, not done) runs;
-    a done run missing one of the files is left out with a warning naming it. `done(run)` says
-    whether a run is done: runstate's to decide, and runstate imports this module."""
-    if Path(dest).exists() and not Path(dest).is_dir():
-        raise UserError(f"{dest} is a file; export writes a folder of runs, give a folder")
-    check_tree(dest)
+    policy files and recordings behind: what a results commit needs. `add(run, target)` writes more
+    of a run's files into its copy (`policy.export`: the final actor, converted); an exported run's
+    `policy/` then holds only what this export put there. Returns (copied, not done) runs; a done
+    run missing one of the files is left out with a warning naming it. `done(run)` says whether a
+    run is done: runstate's to decide, and runstate imports this module. Every file is copied
+    before any reaches `dest` (`staged`)."""
+    check_output(dest)
+    if Path(dest).exists() and Path(root).exists() and os.path.samefile(dest, root):
+        raise UserError(f"{dest} is the results folder {root} itself; give another folder")
     copied, left = [], []
-    for run in run_dirs(root):
-        if not done(run):
-            left.append(run)
-            continue
-        missing = [name for name in RESULT_FILES if not (run / name).is_file()]
-        if missing:
-            warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
-            left.append(run)
-            continue
-        target = Path(dest) / run.relative_to(root)
-        target.mkdir(parents=True, exist_ok=True)
-        for name in RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file()):
-            shutil.copyfile(run / name, target / name)
-        copied.append(target)
+    runs = run_dirs(root)
+    with staged(dest) as stage:
+        for run in runs:
+            if not done(run):
+                left.append(run)
+                continue
+            missing = [name for name in RESULT_FILES if not (run / name).is_file()]
+            if missing:
+                warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
+                left.append(run)
+                continue
+            target = stage / run.relative_to(root)
+            target.mkdir(parents=True)
+            for name in RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file()):
+                shutil.copyfile(run / name, target / name)
+            add(run, target)
+            copied.append(Path(dest) / run.relative_to(root))
+        written = {p.relative_to(stage) for p in stage.rglob("*")}
+    for run in copied:
+        for stale in (run / "policy").glob("*"):
+            if stale.relative_to(dest) not in written and stale.is_file():
+                stale.unlink()
     return copied, left
 
 
@@ -427,12 +515,15 @@ def schema_problem(table: pa.Table, schema: pa.Schema) -> str | None:
     return None
 
 
-def read_rows(path: Path, schema: pa.Schema) -> pd.DataFrame:
+def read_rows(path: Path, schema: pa.Schema, max_rows: int | None = None) -> pd.DataFrame:
     """A parquet file's rows in exactly `schema`'s columns and types; a ValueError naming the file
-    where it is refused (see `untrusted`), unreadable or not of the schema (`schema_problem`)."""
+    where it is refused (see `untrusted`), unreadable, not of the schema (`schema_problem`) or of
+    more than `max_rows` rows."""
     try:
         table = untrusted.load_parquet(path)
         problem = schema_problem(table, schema)
+        if max_rows is not None and table.num_rows > max_rows:
+            problem = f"{table.num_rows:,} rows, more than the {max_rows:,} read from one run's file"
         rows = None if problem else table.select(schema.names).cast(schema).to_pandas()
     except (OSError, pa.ArrowException) as e:  # an integer too wide for int64 fails the cast
         raise ValueError(f"{path}: unreadable parquet ({str(e).splitlines()[0]})") from None
@@ -444,9 +535,9 @@ def read_rows(path: Path, schema: pa.Schema) -> pd.DataFrame:
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
     """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame.
 
-    A file that cannot be read or is not of its schema (`read_rows`), or holds another run's rows or
-    values no run writes, is left out with a one-line warning naming it: one broken run must not
-    cost a report over a hundred.
+    A file that cannot be read, is not of its schema or holds more than MAX_ROWS rows (`read_rows`),
+    or holds another run's rows or values no run writes, is left out with a one-line warning naming
+    it: one broken run must not cost a report over a hundred.
     """
     schema = SCHEMAS[kind]
     frames = []
@@ -455,7 +546,7 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if not path.exists():
             continue
         try:
-            frame = read_rows(path, schema)
+            frame = read_rows(path, schema, MAX_ROWS)
         except ValueError as e:
             warnings.warn(f"{e}; left out", stacklevel=2)
             continue
