@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from typer._click.exceptions import UsageError as ClickUsageError  # typer's own click: pinned in pyproject.toml
 from rich.console import Console
 from rich.table import Table
 
@@ -376,6 +377,11 @@ def export(
             policies.append(path)
 
     copied, left = store.export_done(directory, dest, kept, add_policy)
+    if not copied:
+        hint = "" if partial else " (--partial also takes runs stopped part-way)"
+        console.print(f"nothing copied: no run under {directory} is done with all its files ({len(left)} left "
+                      f"out){hint}; {dest} is as it was", soft_wrap=True)
+        return
     done = [run for run in copied if runstate.state(run) == "done"]
     size = sum(f.stat().st_size for run in copied for f in run.rglob("*") if f.is_file()) / 1e6
     stopped = f" and {len(copied) - len(done)} partial (stopped part-way)" if partial else ""
@@ -523,10 +529,21 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 def main() -> None:
     warnings.showwarning = one_line_warning
     try:
-        app()
+        code = app(standalone_mode=False, prog_name="harness")
+    except ClickUsageError as e:  # a missing or malformed option: one line, like every user mistake
+        if type(e).__name__ == "NoArgsIsHelpError":  # `harness` alone: its help, as --help gives
+            print(e.ctx.get_help())
+            sys.exit(2)
+        see = f" (see '{e.ctx.command_path} --help')" if e.ctx else ""
+        print(f"harness: error: {e.format_message().rstrip('.')}{see}", file=sys.stderr)
+        sys.exit(2)
+    except typer.Abort:
+        print("harness: interrupted", file=sys.stderr)
+        sys.exit(130)
     except UserError as e:
         print(f"harness: error: {e}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
         print("harness: interrupted", file=sys.stderr)
         sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)

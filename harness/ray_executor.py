@@ -10,6 +10,7 @@ import logging
 import os
 import signal
 import socket
+import time
 import uuid
 from dataclasses import replace
 from pathlib import Path
@@ -18,7 +19,7 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from rich.console import Console
 
-from harness import lock, runner, runstate
+from harness import lock, runner, runstate, scheduler
 from harness.display import Display
 from harness.errors import UserError
 from harness.loop import GroupSpec
@@ -161,8 +162,9 @@ def run_ray(groups: list[GroupSpec], address: str | None, console: Console, lock
     """Run every group as a Ray task; returns the errors and whether it was interrupted.
 
     Same contract as `harness.scheduler.run_local`: the first Ctrl-C (or SIGTERM) cancels the groups
-    that have not started and asks the others to checkpoint at the end of their episode; a
-    second one cancels them all (they resume from their last checkpoint).
+    that have not started and asks the others to checkpoint at the end of their episode; those
+    silent for STOP_GRACE_S after that, or all at a second one, are cancelled (they resume from
+    their last checkpoint).
     """
     try:
         connect(address)
@@ -191,11 +193,12 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
         g, board, threads): g for g in groups}
     pending = list(tasks)
     started: set[str] = set()
+    heard = {g.name: time.monotonic() for g in groups}  # when each group last sent word
     cancelled: list[GroupSpec] = []
     # Ctrl-C and SIGTERM are only noted here and acted on between two polls, so that one never
     # lands halfway through the bookkeeping below.
     stops: list[int] = []
-    stopping = False
+    stopping: float | None = None  # when the groups were asked to stop
     previous = {sig: signal.signal(sig, lambda signum, _: stops.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -204,6 +207,7 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
                 finished, pending = ray.wait(pending, num_returns=len(pending), timeout=0.25)
                 for p in ray.get(board.take.remote()):
                     started.add(p.group)
+                    heard[p.group] = time.monotonic()
                     display.show(p)
                 for ref in finished:
                     spec = tasks[ref]
@@ -218,23 +222,30 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
                     if error:
                         display.fail(error)
                 display.tick()
-                if len(stops) > 1:
-                    for ref in pending:
-                        ray.cancel(ref, force=True)
-                    raise KeyboardInterrupt
-                if stops and not stopping:
-                    stopping = True
-                    display.log("stopping: groups not started are cancelled, the others checkpoint at the end "
-                                "of their episode (Ctrl-C again to abandon; the last checkpoint is kept)")
+                if stops and stopping is None:
+                    stopping = time.monotonic()
+                    display.log(f"stopping: groups not started are cancelled, the others checkpoint at the end of "
+                                f"their episode (one silent for {scheduler.STOP_GRACE_S:.0f} s is abandoned; Ctrl-C "
+                                "again to abandon all now; an abandoned group resumes from its last checkpoint)")
                     ray.get(board.request_stop.remote())
                     for ref in pending:
                         if tasks[ref].name not in started:
                             ray.cancel(ref)
                             cancelled.append(tasks[ref])
+                running = [ref for ref in pending if tasks[ref] not in cancelled]
+                now = time.monotonic()
+                if stopping is not None and running and (len(stops) > 1 or all(
+                        now - max(stopping, heard[tasks[ref].name]) > scheduler.STOP_GRACE_S for ref in running)):
+                    for ref in running:
+                        display.log(f"{tasks[ref].name}: abandoned, still running {now - stopping:.0f} s after the "
+                                    "stop request; its runs resume from their last checkpoint")
+                        ray.cancel(ref, force=True)
+                        cancelled.append(tasks[ref])
+                    break
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     for spec in cancelled:
         for seed in spec.seeds:
             runstate.release(spec.run_dir(seed))
-    return display.errors, stopping
+    return display.errors, stopping is not None

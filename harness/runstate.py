@@ -64,7 +64,8 @@ def crash(run: Path, reason: str) -> None:
 
 def release(run: Path) -> None:
     """Its group was cancelled before it trained (a Ray task just starting may have said running
-    already): a run that says running is pending again at its step; any other stays as it is."""
+    already) or abandoned while it did: a run that says running is pending again at its step (its
+    last checkpoint's); any other stays as it is."""
     st = read(run)
     if st["state"] in ("running", "interrupted"):
         _write(run, "pending", st["step"], reason="interrupted; run again to resume")

@@ -111,14 +111,15 @@ POLICY_NAME = re.compile(r"step_(0|[1-9][0-9]*)(\.pt|\.safetensors)")
 
 def policy_steps(run: Path) -> list[int]:
     """Steps at which `run` saved a policy, of either kind, ascending. What the harness does not
-    write there (a `step_final.pt`, a folder) is no saved policy."""
-    found = (POLICY_NAME.fullmatch(p.name) for p in (Path(run) / "policy").glob("step_*") if p.is_file())
+    write there (a `step_final.pt`, a folder) is no saved policy; anything else of a policy's name
+    is one, for its reader to refuse where it is not a plain file (a FIFO)."""
+    found = (POLICY_NAME.fullmatch(p.name) for p in (Path(run) / "policy").glob("step_*") if not p.is_dir())
     return sorted({int(m[1]) for m in found if m})
 
 
 def policy_file(run: Path, step: int) -> Path | None:
     """The policy file `run` saved at `step`, its own before an export's, or None."""
-    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).is_file()), None)
+    return next((path for suffix in POLICY_SUFFIXES if (path := policy_path(run, step, suffix)).exists()), None)
 
 
 def rollout_path(run: Path, step: int) -> Path:

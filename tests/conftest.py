@@ -1,5 +1,9 @@
 import io
+import os
+import signal
+import subprocess
 import sys
+import time
 import warnings
 from contextlib import redirect_stdout
 from pathlib import Path
@@ -51,3 +55,48 @@ def tiny_run(tmp_path_factory) -> tuple[Path, str]:
         code = cli_main(mp, "run", *TINY_RUN, "--out", str(out))
     assert code == 0, printed.getvalue()
     return out, printed.getvalue()
+
+
+# An outside agent whose `update` stops returning at its 150th call: the first Ctrl-C must still stop it.
+STUCK = '''import threading
+
+from agents import sac
+
+
+class Stuck(sac.SAC):
+    """SAC whose update stops returning at its 150th call"""
+
+    PARAMS = sac.PARAMS
+    calls = 0
+
+    def update(self, batch):
+        Stuck.calls += 1
+        if Stuck.calls >= 150:
+            threading.Event().wait()
+        return super().update(batch)
+'''
+
+
+def ctrl_c_when_stuck(args: list[str], run: Path, **popen) -> tuple[int, str]:
+    """Run `harness ARGS` (a STUCK agent, checkpointing at step 200) with a stop grace of 3 s instead
+    of a minute, set in the driver, which decides when a group is stuck; once `run` has checkpointed
+    and its update hangs, send one Ctrl-C. Returns the exit code and the output."""
+    from harness import store
+
+    command = [sys.executable, "-c", "import harness.scheduler as s; s.STOP_GRACE_S = 3.0; "
+               "from harness.cli import main; main()", *args]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True, **popen)
+    try:
+        deadline = time.time() + 300
+        while (store.read_json(run / "status.json") or {}).get("step") != 200:
+            assert proc.poll() is None and time.time() < deadline, proc.stdout.read() if proc.poll() else "slow"
+            time.sleep(0.2)
+        time.sleep(3)  # update 150 comes at step 250: stuck by now
+        os.killpg(proc.pid, signal.SIGINT)
+        output, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, output

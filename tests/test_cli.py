@@ -161,6 +161,11 @@ def test_dry_run_writes_nothing(tmp_path, monkeypatch, capsys):
     (["run", "--suite", "smoke", "--set", "batch_size=1.5"], "batch_size must be int"),
     (["run", "--suite", "smoke", "--device", "tpu"], "--device must be cpu or cuda"),
     (["status", "/nonexistent/dir"], "no runs under"),
+    # What the command line's parser refuses, before any command runs.
+    (["run", "--suite", "smoke", "--steps", "many"], "Invalid value for '--steps'"),
+    (["run", "--suite", "smoke", "--sedes", "2"], "No such option: --sedes"),
+    (["seeds", "reports/dmc5-100k", "--a", "sac"], "Missing option '--b' (see 'harness seeds --help')"),
+    (["status"], "Missing argument"),
 ])
 def test_user_mistakes_are_one_line_and_exit_2(tmp_path, monkeypatch, capsys, args, message):
     assert cli_main(monkeypatch, *args, *(["--out", str(tmp_path)] if args[0] == "run" else [])) == 2

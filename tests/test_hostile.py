@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -25,7 +24,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from conftest import ROOT, cli_main, harness_cmd
+from conftest import ROOT, STUCK, cli_main, ctrl_c_when_stuck, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite
 from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
 
@@ -257,7 +256,7 @@ def test_export_leaves_out_a_done_run_without_its_files_and_refuses_a_file(train
     assert cli_main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
     captured = capsys.readouterr()
     assert "harness: warning:" in captured.err and "has no train.parquet; left out" in captured.err
-    assert "copied 0 done runs" in captured.out
+    assert "nothing copied: no run under" in " ".join(captured.out.split()) and not dest.exists()
     (tmp_path / "afile").write_text("x")
     assert cli_main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "afile")) == 2
     one_line_error(capsys, "is a file")
@@ -533,48 +532,13 @@ def test_run_exits_1_and_names_the_runs_when_every_seed_diverged(tmp_path, monke
         assert runstate.state(store.run_dir(tmp_path / "out", "smoke", "poisoned.Poisoned", TASK, seed)) == "failed"
 
 
-STUCK = '''import threading
-
-from agents import sac
-
-
-class Stuck(sac.SAC):
-    """SAC whose update stops returning at its 150th call"""
-
-    PARAMS = sac.PARAMS
-    calls = 0
-
-    def update(self, batch):
-        Stuck.calls += 1
-        if Stuck.calls >= 150:
-            threading.Event().wait()
-        return super().update(batch)
-'''
-
-
 @pytest.mark.slow
 def test_the_first_ctrl_c_stops_a_run_whose_update_never_returns(tmp_path):
     (tmp_path / "stuck.py").write_text(STUCK)
-    # A grace of 3 s instead of a minute, set in the driver, which decides when a group is stuck.
-    command = [sys.executable, "-c", "import harness.scheduler as s; s.STOP_GRACE_S = 3.0; "
-               "from harness.cli import main; main()",
-               *run_with(agents="stuck:Stuck", steps="1000"), "--workers", "1", "--out", str(tmp_path / "out")]
-    proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
     run = store.run_dir(tmp_path / "out", "smoke", "stuck.Stuck", TASK, 0)
-    try:
-        deadline = time.time() + 300
-        while (store.read_json(run / "status.json") or {}).get("step") != 200:  # checkpointed at 200
-            assert proc.poll() is None and time.time() < deadline, proc.stdout.read() if proc.poll() else "slow"
-            time.sleep(0.2)
-        time.sleep(3)  # update 150 comes at step 250: stuck by now
-        os.killpg(proc.pid, signal.SIGINT)  # one Ctrl-C
-        output, _ = proc.communicate(timeout=90)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 130, output
+    code, output = ctrl_c_when_stuck([*run_with(agents="stuck:Stuck", steps="1000"), "--workers", "1",
+                                      "--out", str(tmp_path / "out")], run, cwd=tmp_path)
+    assert code == 130, output
     assert "Traceback" not in output and "abandoned" in output, output
     status = store.read_json(run / "status.json")
     assert (status["state"], status["step"]) == ("pending", 200), status
@@ -1057,7 +1021,8 @@ def test_a_full_disk_during_export_leaves_the_destination_as_it_was(trained, tmp
     monkeypatch.setattr(shutil, "copyfile", real)
     assert cli_main(monkeypatch, "export", str(trained / "smoke"), str(dest)) == 0
     exported = tree(dest)
-    assert len(exported) == len(store.RESULT_FILES) + len(store.LATER_FILES)
+    policies = [p for p in exported if p.parent.name == "policy"]
+    assert len(exported) == len(store.RESULT_FILES) + len(store.LATER_FILES) + len(policies) and len(policies) == 1
     monkeypatch.setattr(shutil, "copyfile", full_disk_on(4, real))
     assert cli_main(monkeypatch, "export", str(trained / "smoke"), str(dest)) == 2
     one_line_error(capsys, "No space left on device")

@@ -24,7 +24,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from conftest import cli_main, harness_cmd
+from conftest import STUCK, cli_main, ctrl_c_when_stuck, harness_cmd
 from harness import lock, store
 
 pytest.importorskip("ray")
@@ -76,7 +76,11 @@ def free_port() -> int:
 def head():
     work = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
     (work / "token").write_text(uuid.uuid4().hex)
-    env = dict(os.environ, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN_PATH=str(work / "token"))
+    # An outside agent's module, where the driver and the head's workers both import it from.
+    (work / "code").mkdir()
+    (work / "code" / "stuck.py").write_text(STUCK)
+    path = os.pathsep.join(p for p in (str(work / "code"), os.environ.get("PYTHONPATH")) if p)
+    env = dict(os.environ, RAY_AUTH_MODE="token", RAY_AUTH_TOKEN_PATH=str(work / "token"), PYTHONPATH=path)
     env.pop("RAY_ADDRESS", None)
     port = free_port()
     log = work / "head.log"
@@ -187,6 +191,21 @@ def test_ctrl_c_stops_at_a_checkpoint_and_the_same_command_resumes(head, referen
     assert "resumed at step" in result.stdout and "resumed at step 0" not in result.stdout
     for got, want in zip(evals(out), reference):
         pd.testing.assert_frame_equal(got, want, check_exact=True)
+
+
+def test_the_first_ctrl_c_stops_a_group_whose_update_never_returns(head, tmp_path):
+    out = tmp_path / "out"
+    args = [a if a != "sac" else "stuck:Stuck" for a in RUN]
+    run = store.run_dir(out, "smoke", "stuck.Stuck", "cartpole-swingup", 0)
+    code, output = ctrl_c_when_stuck([*args, "--out", str(out), "--executor", "ray", "--address", head.address], run,
+                                     env=head.env)
+    assert code == 130, output
+    assert "Traceback" not in output and "abandoned" in output, output
+    for seed in (0, 1):
+        status = store.read_json(store.run_dir(out, "smoke", "stuck.Stuck", "cartpole-swingup", seed) / "status.json")
+        assert (status["state"], status["step"]) == ("pending", 200), status
+    assert not (run / lock.NAME).exists()
+    assert store.group_checkpoints(out, "smoke", "stuck.Stuck", "cartpole-swingup")
 
 
 def test_a_results_path_the_workers_do_not_share_is_refused(head, tmp_path):
