@@ -54,6 +54,13 @@ class Agent(Protocol):
         (SAC's log_prob, log pi(a|s)); `{}` where the agent has none. A name is the series' entity
         name, beside the recording's own q, action, reward, return, camera, scene and about."""
 
+    @classmethod
+    def check_params(cls, cfg: dict) -> str | None:
+        """Optional. What is wrong with a resolved configuration as a whole, in one line, or None:
+        values each within their bounds that the agent still cannot train with (SAC's log_std_min
+        at or above its log_std_max). The harness asks while it plans, so that a bad combination
+        fails at `--dry-run` rather than in a worker; `cfg` is a copy."""
+
 
 class SoftCritic(Agent, Protocol):
     """An agent whose critic learns a soft value: the loop measures the soft return it predicts on
@@ -70,12 +77,19 @@ class SoftCritic(Agent, Protocol):
 
 
 def _methods(protocol: type) -> list[str]:
-    return [name for name, value in vars(protocol).items() if callable(value) and not name.startswith("_")]
+    """The public methods a protocol defines, classmethods included (a classmethod object is not callable)."""
+    return [name for name, value in vars(protocol).items()
+            if (callable(value) or isinstance(value, classmethod)) and not name.startswith("_")]
+
+
+# Members an agent may leave out; the harness then does without them.
+OPTIONAL = ("check_params",)
 
 
 def missing(cls: type) -> list[str]:
     """What `cls` lacks of the interface (its methods, and `soft_value`; a soft critic's two more)."""
     soft = getattr(cls, "soft_value", None)
-    wanted = _methods(Agent) + (_methods(SoftCritic) if soft is True else [])
+    wanted = [name for name in _methods(Agent) + (_methods(SoftCritic) if soft is True else [])
+              if name not in OPTIONAL]
     lacks = [name for name in wanted if not callable(getattr(cls, name, None))]
     return lacks + ([] if isinstance(soft, bool) else ["soft_value (True or False)"])

@@ -25,7 +25,7 @@ PARAMS = {
                    source="pytorch_sac on DMC (rewards in [0, 1])"),
     "learn_alpha": Param(True, doc="learn the temperature toward a target entropy of -dim(A)",
                          source="Haarnoja et al. 2018b"),
-    # log_std_min < log_std_max is checked with the whole config
+    # log_std_min < log_std_max: SAC.check_params
     "log_std_min": Param(-5.0, -20, 5, doc="lower bound of the policy's log std, before tanh", source="pytorch_sac"),
     "log_std_max": Param(2.0, -20, 5, doc="upper bound of the policy's log std, before tanh", source="pytorch_sac"),
 }
@@ -79,6 +79,13 @@ class SAC(ActorCriticLanes):
         self.actor_opt = adam(self.actor.parameters(), cfg["lr"])
         self.critic_opt = adam(self.critic.parameters(), cfg["lr"])
         self.alpha_opt = adam([self.log_alpha], cfg["lr"]) if cfg["learn_alpha"] else None
+
+    @classmethod
+    def check_params(cls, cfg: dict) -> str | None:
+        """The policy's log std lives in [log_std_min, log_std_max]: an empty or reversed range."""
+        if cfg["log_std_min"] >= cfg["log_std_max"]:
+            return f"log_std_min ({cfg['log_std_min']:g}) must be below log_std_max ({cfg['log_std_max']:g})"
+        return None
 
     def _noise(self, batch: int) -> torch.Tensor:
         return lane_randn(self.generators, (batch, self.act_dim), self.device)

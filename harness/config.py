@@ -89,8 +89,9 @@ def coerce(key: str, value: object, param: Param, where: str) -> object:
 
 
 def resolve(agent: str, layers: list[tuple[str, dict]], spec: AgentSpec | None = None) -> dict:
-    """Apply override layers (lowest precedence first) to the agent's defaults, checking each key;
-    `spec` as for `params`."""
+    """Apply override layers (lowest precedence first) to the agent's defaults, checking each key
+    and then, with the agent's `check_params`, the whole; `spec` as for `params`."""
+    spec = spec or registry.lookup(agent)
     keys = params(agent, spec)
     cfg = {key: p.default for key, p in keys.items()}
     for where, layer in layers:
@@ -101,9 +102,25 @@ def resolve(agent: str, layers: list[tuple[str, dict]], spec: AgentSpec | None =
     for key in ("episode_steps", "eval_every", "steps"):
         if cfg[key] % cfg["action_repeat"]:
             raise UserError(f"{key} ({cfg[key]}) must be a multiple of action_repeat ({cfg['action_repeat']})")
-    if "log_std_min" in cfg and cfg["log_std_min"] >= cfg["log_std_max"]:
-        raise UserError(f"log_std_min ({cfg['log_std_min']:g}) must be below log_std_max ({cfg['log_std_max']:g})")
+    check_params(agent, spec, cfg)
     return cfg
+
+
+def check_params(agent: str, spec: AgentSpec, cfg: dict) -> None:
+    """The agent's own check of a configuration as a whole (`check_params`, which it may leave out),
+    as one line that names the agent: its code runs here, so whatever it raises is one line too."""
+    check = getattr(spec.cls, "check_params", None)
+    if check is None:
+        return
+    try:
+        problem = check(dict(cfg))
+    except Exception as e:
+        raise UserError(f"agent {agent!r}: its check_params raised {registry.why(e)}") from None
+    if problem is None:
+        return
+    if not isinstance(problem, str) or not problem.strip():
+        raise UserError(f"agent {agent!r}: check_params must return None or what is wrong, got {problem!r}")
+    raise UserError(f"agent {agent!r}: {' '.join(problem.split())}")
 
 
 def config_hash(cfg: dict) -> str:

@@ -10,6 +10,7 @@ from rerun.chunk import RrdReader
 
 from conftest import ROOT, cli_main
 from harness import registry, store, suite
+from harness.errors import UserError
 from harness.loop import GroupSpec, train_group
 
 EXAMPLES = ROOT / "docs" / "examples"
@@ -133,3 +134,81 @@ def test_a_name_that_does_not_resolve_is_one_line_and_exit_2(name, message, tmp_
     assert code == 2 and err.startswith("harness: error:") and err.count("\n") == 1, err
     assert message in err and "Traceback" not in err
     assert not any(tmp_path.iterdir())
+
+
+# An outside agent with a constraint between two of its keys, as a REDQ-style ensemble has.
+ENSEMBLE = '''from agents import sac
+from agents.params import Param
+
+
+class Ensemble(sac.SAC):
+    """SAC with the sizes of a critic ensemble"""
+
+    PARAMS = {**sac.PARAMS, "n_q": Param(4, 1, 100), "m_q": Param(2, 1, 100)}
+
+    @classmethod
+    def check_params(cls, cfg):
+        if cfg["m_q"] > cfg["n_q"]:
+            return f"m_q ({cfg['m_q']}) is the size of a subset of the n_q ({cfg['n_q']}) critics"
+        return super().check_params(cfg)
+'''
+
+
+@pytest.mark.parametrize("settings, said", [
+    (["--set", "m_q=5"], "agent 'ensemble:Ensemble': m_q (5) is the size of a subset of the n_q (4) critics"),
+    (["--set", "log_std_min=3"], "agent 'ensemble:Ensemble': log_std_min (3) must be below log_std_max (2)"),
+])
+def test_an_agent_refuses_its_own_bad_combination_at_dry_run(tmp_path, monkeypatch, capsys, settings, said):
+    (tmp_path / "ensemble.py").write_text(ENSEMBLE)
+    monkeypatch.chdir(tmp_path)
+    run = ["run", "--suite", "smoke", "--agents", "ensemble:Ensemble", "--tasks", TASK, "--out", str(tmp_path / "out")]
+    assert cli_main(monkeypatch, *run, "--set", "m_q=4", "--dry-run") == 0
+    capsys.readouterr()
+    assert cli_main(monkeypatch, *run, *settings, "--dry-run") == 2
+    err = capsys.readouterr().err
+    assert err == f"harness: error: {said}\n"
+    assert not (tmp_path / "out").exists()
+
+
+ODD = '''from agents import sac
+
+
+class Odd(sac.SAC):
+    """SAC whose check of its settings misbehaves"""
+
+    PARAMS = sac.PARAMS
+
+    @classmethod
+    def check_params(cls, cfg):
+        {check}
+'''
+
+
+@pytest.mark.parametrize("check, said", [
+    ("return cfg['no_such_key']", "agent 'odd:Odd': its check_params raised KeyError: 'no_such_key'"),
+    ("return False", "agent 'odd:Odd': check_params must return None or what is wrong, got False"),
+    ("return 'n_q must be\\nat least 2'", "agent 'odd:Odd': n_q must be at least 2"),
+])
+def test_an_agents_check_that_misbehaves_is_one_line(tmp_path, monkeypatch, check, said):
+    (tmp_path / "odd.py").write_text(ODD.format(check=check))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "odd", raising=False)  # each case's module, not the one imported before
+    s = suite.load("smoke")
+    with pytest.raises(UserError) as e:
+        s.config(s.adopt("odd:Odd"), TASK)
+    assert str(e.value) == said
+
+
+def test_an_agents_check_sees_a_copy_of_the_configuration(tmp_path, monkeypatch):
+    (tmp_path / "odd.py").write_text(ODD.format(check="cfg['gamma'] = 0.5"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "odd", raising=False)
+    s = suite.load("smoke")
+    assert s.config(s.adopt("odd:Odd"), TASK)["gamma"] == 0.99
+
+
+def test_an_agent_without_a_check_is_complete():
+    from agents import ddpg
+    from agents.protocol import missing
+
+    assert not hasattr(ddpg.DDPG, "check_params") and missing(ddpg.DDPG) == []
