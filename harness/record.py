@@ -446,7 +446,10 @@ def record_run(run: Path, step: int | None = None, out: Path | None = None, epis
     an outside agent's class from `code`."""
     player, meta, step = load_player(run, step, code)
     path = out or store.rollout_path(run, step)
-    recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}"
+    # Not the id of the recording the run made while scoring that step (`agent/task/seed=S/step=N`):
+    # Rerun merges the files of one id into one recording, and these are other episodes. The same
+    # policy and episode count play the same episodes again, so they keep one id.
+    recording_id = f"{meta['agent']}/{meta['task']}/seed={meta['seed']}/step={step}/replay/episodes={episodes}"
     return record_rollouts({meta["agent"]: player}, path, f"harness-{meta.get('suite', 'results')}",
                            recording_id, episodes)
 
@@ -465,7 +468,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
         players[meta["agent"]] = player
         steps.append(f"{meta['agent']}={n}")
     path = out or store.compare_rollout_path(directory, task, seed, step)
-    recording_id = f"compare/{task}/seed={seed}/{','.join(steps)}"
+    recording_id = f"compare/{task}/seed={seed}/{','.join(steps)}/episodes={episodes}"
     return record_rollouts(players, path, f"harness-{meta.get('suite', 'results')}", recording_id, episodes)
 
 

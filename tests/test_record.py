@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from agents import AGENTS
 from conftest import cli_main, harness_cmd
-from harness import config, record
+from harness import config, record, store
 from harness.env import Env
 from harness.seeding import agent_streams
 
@@ -236,10 +236,24 @@ def test_cli_records_a_saved_policy(suite_dir, monkeypatch):
     assert main(monkeypatch, str(suite_dir), "--agent", "sac", "--task", "cartpole-swingup", "--seed", "0") == 0
     path = suite_dir / "runs" / "agent=sac" / "task=cartpole-swingup" / "seed=0" / "rollouts" / "step_400.rrd"
     entry, chunks, _ = read(path)
-    assert (entry.application_id, entry.recording_id) == ("harness-smoke", "sac/cartpole-swingup/seed=0/step=400")
+    assert (entry.application_id, entry.recording_id) == ("harness-smoke",
+                                                          "sac/cartpole-swingup/seed=0/step=400/replay/episodes=1")
     assert len(temporal(chunks, "/sac/reward", "Scalars:scalars")[0]) == TINY_EPISODE
     assert len(temporal(chunks, "/sac/scene/pole_1", "Transform3D:quaternion")[0]) == TINY_EPISODE + 1
     assert "/sac/log_prob" in chunks
+
+
+def test_a_recording_again_is_not_the_recording_scored_in_training(tiny_run, tmp_path, monkeypatch):
+    # Rerun shows two files of one recording id as one recording: their episodes would interleave.
+    scored = store.rollout_path(store.run_dir(tiny_run[0], "smoke", "sac", "cartpole-swingup", 0), 400)
+    ids = {}
+    for episodes in (1, 2):
+        out = tmp_path / f"again_{episodes}.rrd"
+        assert main(monkeypatch, str(tiny_run[0] / "smoke"), "--agent", "sac", "--task", "cartpole-swingup",
+                    "--episodes", str(episodes), "--out", str(out)) == 0
+        ids[episodes] = read(out)[0].recording_id
+    assert read(scored)[0].recording_id == "sac/cartpole-swingup/seed=0/step=400"
+    assert len({read(scored)[0].recording_id, *ids.values()}) == 3
 
 
 def test_cli_3d_only_without_opengl(suite_dir, tmp_path):
@@ -261,7 +275,7 @@ def test_cli_compare_from_the_same_initial_state(suite_dir, tmp_path, monkeypatc
     out = tmp_path / "both.rrd"
     assert main(monkeypatch, str(suite_dir), "--task", "cartpole-swingup", "--compare", "--out", str(out)) == 0
     entry, chunks, views = read(out)
-    assert entry.recording_id == "compare/cartpole-swingup/seed=0/sac=400,td3=400"
+    assert entry.recording_id == "compare/cartpole-swingup/seed=0/sac=400,td3=400/episodes=1"
     first = [temporal(chunks, f"/{a}/scene/pole_1", "Transform3D:quaternion")[1][0] for a in ("sac", "td3")]
     assert first[0] == first[1]
     assert {("3D", "/sac/scene"), ("3D", "/td3/scene")} <= blueprint_views(views)
