@@ -16,7 +16,19 @@ from harness.errors import UserError, unknown
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
                   help="Benchmark and reproduction harness for SAC, TD3 and DDPG on DeepMind Control.")
-console = Console()
+# Where stdout is a file or a pipe, a line as long as it needs: rich would fold tables at 80 columns.
+PIPE_WIDTH = 10_000
+
+
+def stdout_console() -> Console:
+    """The console every command prints to: the terminal's width on a terminal, COLUMNS where it is
+    set, else lines that never wrap, so that a table sent to a file or through grep keeps one row
+    per line."""
+    found = Console()
+    return found if found.is_terminal or "COLUMNS" in os.environ else Console(width=PIPE_WIDTH)
+
+
+console = stdout_console()
 
 
 def parse_seeds(seeds: int | None, seed_list: str | None, default: int) -> list[int]:
@@ -149,8 +161,10 @@ def run(
     p = planning.plan(s, seed_ids, agent_names, task_names, overrides, root, force, retry_failed, device)
 
     groups, skipped = len(p.groups), len(p.skipped)
-    table = Table(title=f"suite {s.name}: {groups} run group{'s' if groups != 1 else ''} to train, "
-                        f"{skipped} run{'s' if skipped != 1 else ''} skipped")
+    # A line of its own, not the table's title, which would wrap at the table's width.
+    console.print(f"suite {s.name}: {groups} run group{'s' if groups != 1 else ''} to train, "
+                  f"{skipped} run{'s' if skipped != 1 else ''} skipped", soft_wrap=True)
+    table = Table()
     for col in ("agent", "task", "seeds", "steps"):
         table.add_column(col, overflow="fold")  # a narrow terminal wraps a variant's long name, never cuts it
     for g in p.groups:
@@ -521,6 +535,8 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 
 
 def main() -> None:
+    global console
+    console = stdout_console()  # for the stdout of this call, which a caller in-process may have redirected
     warnings.showwarning = one_line_warning
     try:
         app()

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.text import Text
 
 from harness import lock
 from harness.loop import GroupSpec
@@ -17,22 +18,29 @@ PLAIN_EVERY_S = 300.0
 
 
 class Display:
-    """The live display of both executors: a bar per group, event lines, lock heartbeats.
-
-    One place for it, so a suite looks the same whether its groups run here or on Ray.
+    """What both executors show while groups train, so that a suite looks the same whether its
+    groups run here or on Ray: on a terminal a live bar per group and the total, with event lines
+    above them; written to a file or a pipe, where a bar can only be printed cut to a width and
+    again at the end, plain lines, each said once. Also the heartbeat of every lock this process holds.
     """
 
     def __init__(self, groups: list[GroupSpec], console: Console, locked: list[Path]) -> None:
-        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("{task.fields[sps]:>5.0f} steps/s  eval {task.fields[last_eval]}"),
-                   TimeRemainingColumn())
-        self.bar = Progress(*columns, console=console, refresh_per_second=2)
-        self.overall = self.bar.add_task(f"[bold]all {len(groups)} groups",
-                                         total=sum(g.config["steps"] for g in groups), sps=0.0, last_eval="")
-        self.rows = {g.name: self.bar.add_task(f"{g.name} seeds {','.join(map(str, g.seeds))}",
-                                               total=g.config["steps"], sps=0.0, last_eval="-") for g in groups}
+        self.console = console
+        self.bar: Progress | None = None
+        if console.is_terminal:
+            columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("{task.fields[sps]:>5.0f} steps/s  eval {task.fields[last_eval]}"),
+                       TimeRemainingColumn())
+            self.bar = Progress(*columns, console=console, refresh_per_second=2)
+            self.overall = self.bar.add_task(f"[bold]all {len(groups)} groups",
+                                             total=sum(g.config["steps"] for g in groups), sps=0.0, last_eval="")
+            self.rows = {g.name: self.bar.add_task(f"{g.name} seeds {','.join(map(str, g.seeds))}",
+                                                   total=g.config["steps"], sps=0.0, last_eval="-") for g in groups}
         self.done_steps = {g.name: 0 for g in groups}
         self.totals = {g.name: g.config["steps"] for g in groups}
+        # The loop measures a group's rate in its progress messages; an event's message measures
+        # none (it says 0), so a group's rate is that of its last message without an event.
+        self.rates: dict[str, float] = {}
         self.mark: dict[str, tuple[float, int]] = {}  # group -> (time, step) at its last progress line, or first news
         self.last_plain = time.time()
         self.locked = locked
@@ -40,27 +48,37 @@ class Display:
         self.last_beat = 0.0
 
     def __enter__(self) -> "Display":
-        self.bar.__enter__()
+        if self.bar is not None:
+            self.bar.__enter__()
         return self
 
     def __exit__(self, *exc) -> None:
-        self.bar.__exit__(*exc)
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
 
-    def log(self, text: str) -> None:
-        self.bar.console.log(text)
+    def log(self, text: str | Text) -> None:
+        """A line above the bars on a terminal, else a line with the date and time."""
+        line = Text(text) if isinstance(text, str) else text
+        if self.bar is not None:
+            self.bar.console.log(line)
+        else:
+            self.console.print(Text.assemble(time.strftime("%Y-%m-%d %H:%M:%S "), line), soft_wrap=True)
 
     def show(self, p: LoopProgress) -> None:
-        self.bar.update(self.rows[p.group], completed=p.step, sps=p.steps_per_s)
-        if p.last_eval is not None:
-            self.bar.update(self.rows[p.group], last_eval=f"{p.last_eval:.1f}")
+        if p.event is None:
+            self.rates[p.group] = p.steps_per_s
         self.done_steps[p.group] = p.step
         self.mark.setdefault(p.group, (time.time(), p.step))
+        if self.bar is not None:
+            self.bar.update(self.rows[p.group], completed=p.step, sps=self.rates.get(p.group, 0.0))
+            if p.last_eval is not None:
+                self.bar.update(self.rows[p.group], last_eval=f"{p.last_eval:.1f}")
         if p.event:
             self.log(f"{p.group}: {p.event}")
 
     def fail(self, error: str) -> None:
         self.errors.append(error)
-        self.log(f"[red]failed[/red] {error}")
+        self.log(Text.assemble(("failed", "red"), f" {error}"))
 
     def plain_progress(self, now: float) -> list[str]:
         """A line per group under way: its step, its rate since its last such line (evaluations
@@ -79,10 +97,14 @@ class Display:
         return lines
 
     def tick(self) -> None:
-        """Refresh the total and, every 10 s, the heartbeat of every lock this process holds."""
-        self.bar.update(self.overall, completed=sum(self.done_steps.values()))
+        """Refresh the total (or, without bars, every PLAIN_EVERY_S a line per group under way) and,
+        every 10 s, the heartbeat of every lock this process holds."""
         now = time.time()
-        if not self.bar.console.is_terminal and now - self.last_plain > PLAIN_EVERY_S:
+        if self.bar is not None:
+            under_way = [name for name, step in self.done_steps.items() if step < self.totals[name]]
+            self.bar.update(self.overall, completed=sum(self.done_steps.values()),
+                            sps=sum(self.rates.get(name, 0.0) for name in under_way))
+        elif now - self.last_plain > PLAIN_EVERY_S:
             self.last_plain = now
             for line in self.plain_progress(now):
                 self.log(line)

@@ -1,6 +1,7 @@
 """The command line end to end, on a tiny slice of the smoke suite."""
 
 import json
+import re
 import shutil
 
 import pandas as pd
@@ -219,3 +220,75 @@ def test_a_run_whose_output_goes_to_a_file_logs_each_groups_progress_and_time_le
     assert len(lines) == 2, log.getvalue()
     assert f"{spec.name}: step 26,000 of 100,000, 10.0 steps/s, about 123 min left" in lines[0]
     assert f"{spec.name}: step 35,000 of 100,000, 15.0 steps/s, about 72 min left" in lines[1]
+
+
+def test_output_to_a_file_is_plain_lines_each_said_once(tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from harness import display
+    from harness.loop import GroupSpec, Progress
+
+    spec = GroupSpec("smoke", "sac", "cartpole-swingup", [0], {"steps": 30_000}, tmp_path)
+    log = io.StringIO()
+    with display.Display([spec], Console(file=log), []) as d:  # a file: no terminal
+        d.show(Progress(spec.name, 10_000, 30_000, 157.0))
+        d.show(Progress(spec.name, 10_000, 30_000, 0.0, 12.5, event="eval at 10000: 12.5"))
+        d.show(Progress(spec.name, 30_000, 30_000, 0.0, event="done"))
+        d.fail("td3/cartpole-swingup: RuntimeError: [red] is not a style here")
+    lines = log.getvalue().splitlines()
+    assert [line[20:] for line in lines] == ["sac/cartpole-swingup: eval at 10000: 12.5", "sac/cartpole-swingup: done",
+                                             "failed td3/cartpole-swingup: RuntimeError: [red] is not a style here"]
+    assert all(re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d ", line[:20]) for line in lines)
+
+
+def test_the_bars_show_the_rate_the_loop_measured_not_an_events_zero(tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from harness import display
+    from harness.loop import GroupSpec, Progress
+
+    specs = [GroupSpec("smoke", agent, "cartpole-swingup", [0], {"steps": 30_000}, tmp_path) for agent in ("sac", "td3")]
+    with display.Display(specs, Console(file=io.StringIO(), force_terminal=True), []) as d:
+        d.show(Progress(specs[0].name, 10_000, 30_000, 157.0))
+        d.show(Progress(specs[1].name, 20_000, 30_000, 100.0))
+        d.show(Progress(specs[0].name, 10_000, 30_000, 0.0, 12.5, event="eval at 10000: 12.5"))
+        d.tick()
+        shown = {task.description: task.fields["sps"] for task in d.bar.tasks}
+    assert shown == {"[bold]all 2 groups": 257.0, "sac/cartpole-swingup seeds 0": 157.0,
+                     "td3/cartpole-swingup seeds 0": 100.0}
+
+
+def test_a_groups_log_gives_the_rate_the_loop_measured_on_every_line(tmp_path, monkeypatch):
+    from harness import runner
+    from harness.loop import GroupSpec, Progress
+
+    def train_group(spec, report, should_stop):
+        report(Progress(spec.name, 0, 600, 0.0, 1.0, event="eval at 0: 1.0"))  # nothing measured yet
+        report(Progress(spec.name, 300, 600, 157.0))  # within 30 s of the line before: not a line of its own
+        report(Progress(spec.name, 300, 600, 0.0, 2.0, event="eval at 300: 2.0"))
+        report(Progress(spec.name, 600, 600, 0.0, event="done"))
+
+    monkeypatch.setattr(runner, "train_group", train_group)
+    spec = GroupSpec("smoke", "sac", "cartpole-swingup", [0], {"steps": 600}, tmp_path)
+    assert runner.run_group(spec, lambda p: None, lambda: False) is None
+    rates = re.findall(r" sps=(\S+) ", store.log_path(tmp_path, "smoke", "sac", "cartpole-swingup").read_text())
+    assert rates == ["-", "157", "157"]
+
+
+def test_tables_sent_to_a_pipe_keep_a_row_on_one_line(tmp_path, monkeypatch, capsys):
+    name = "sac-with-a-name-long-enough-to-be-folded-at-eighty-columns-in-a-pipe"
+    (tmp_path / "long.toml").write_text(f'agents = ["sac"]\ntasks = ["cartpole-swingup"]\n'
+                                        f'[variant.{name}]\nbase = "sac"\nlr = 1e-3\n')
+    args = ["run", "--suite", str(tmp_path / "long.toml"), "--out", str(tmp_path / "out"), "--dry-run"]
+    monkeypatch.delenv("COLUMNS", raising=False)
+    assert cli_main(monkeypatch, *args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "suite long: 2 run groups to train, 0 runs skipped" in lines
+    assert any(name in line and "cartpole-swingup" in line for line in lines)
+    monkeypatch.setenv("COLUMNS", "80")  # a width the user asks for is kept
+    assert cli_main(monkeypatch, *args) == 0
+    assert not any(name in line for line in capsys.readouterr().out.splitlines())
