@@ -1,5 +1,5 @@
-"""The `harness` command line: run, list, status, record, report, seeds, export, evaluate, verify
-and bench."""
+"""The `harness` command line: run, list, status, record, report, seeds, export, evaluate, verify,
+check-agent and bench."""
 
 import os
 import sys
@@ -479,6 +479,38 @@ def verify(
         v.write(out, outcomes)
         console.print(f"outcomes in {out}")
     if any(o.result == "FAIL" for o in outcomes):
+        raise typer.Exit(1)
+
+
+@app.command("check-agent")
+def check_agent(
+    name: Annotated[str, typer.Argument(help="the agent: a built-in one, module:Class, or a name an installed "
+                                             "package registers")],
+    task: Annotated[str | None, typer.Option(help="the task it trains on (default: reacher-easy, two action "
+                                                  "dimensions)")] = None,
+) -> None:
+    """Check in a minute or two that an agent keeps what docs/agents.md says every agent must: documented
+    shapes, finite losses, a seed's numbers the same alone and in a group, and an exact resume; exit 1
+    where one fails."""
+    from harness import conformance
+    from harness.env import TASKS
+
+    if ":" in name:
+        import_from_working_dir()
+    task = task or conformance.TASK
+    if task not in TASKS:
+        raise unknown("task", task, TASKS)
+    import torch
+
+    torch.set_num_threads(1)  # as a worker of `run` trains
+    results = conformance.check(name, task, lambda line: console.print(line, soft_wrap=True))
+    table = Table(title=f"check-agent {name} on {task}")
+    for col in ("property", "result", "first difference, or what was tried"):
+        table.add_column(col, overflow="fold")
+    for r in results:
+        table.add_row(r.name, "pass" if r.passed else "[red]FAIL[/red]", r.detail)
+    console.print(table)
+    if not all(r.passed for r in results):
         raise typer.Exit(1)
 
 

@@ -251,7 +251,8 @@ def test_the_bars_show_the_rate_the_loop_measured_not_an_events_zero(tmp_path):
     from harness import display
     from harness.loop import GroupSpec, Progress
 
-    specs = [GroupSpec("smoke", agent, "cartpole-swingup", [0], {"steps": 30_000}, tmp_path) for agent in ("sac", "td3")]
+    specs = [GroupSpec("smoke", agent, "cartpole-swingup", [0], {"steps": 30_000}, tmp_path)
+             for agent in ("sac", "td3")]
     with display.Display(specs, Console(file=io.StringIO(), force_terminal=True), []) as d:
         d.show(Progress(specs[0].name, 10_000, 30_000, 157.0))
         d.show(Progress(specs[1].name, 20_000, 30_000, 100.0))
