@@ -1,5 +1,5 @@
-"""The `harness` command line: run, list, status, record, report, seeds, export, evaluate, verify
-and bench."""
+"""The `harness` command line: run, list, status, record, report, seeds, export, evaluate, verify,
+check-agent and bench."""
 
 import os
 import sys
@@ -17,7 +17,19 @@ from harness.errors import UserError, unknown
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
                   help="Benchmark and reproduction harness for SAC, TD3 and DDPG on DeepMind Control.")
-console = Console()
+# Where stdout is a file or a pipe, a line as long as it needs: rich would fold tables at 80 columns.
+PIPE_WIDTH = 10_000
+
+
+def stdout_console() -> Console:
+    """The console every command prints to: the terminal's width on a terminal, COLUMNS where it is
+    set, else lines that never wrap, so that a table sent to a file or through grep keeps one row
+    per line."""
+    found = Console()
+    return found if found.is_terminal or "COLUMNS" in os.environ else Console(width=PIPE_WIDTH)
+
+
+console = stdout_console()
 
 
 def parse_seeds(seeds: int | None, seed_list: str | None, default: int) -> list[int]:
@@ -150,8 +162,10 @@ def run(
     p = planning.plan(s, seed_ids, agent_names, task_names, overrides, root, force, retry_failed, device)
 
     groups, skipped = len(p.groups), len(p.skipped)
-    table = Table(title=f"suite {s.name}: {groups} run group{'s' if groups != 1 else ''} to train, "
-                        f"{skipped} run{'s' if skipped != 1 else ''} skipped")
+    # A line of its own, not the table's title, which would wrap at the table's width.
+    console.print(f"suite {s.name}: {groups} run group{'s' if groups != 1 else ''} to train, "
+                  f"{skipped} run{'s' if skipped != 1 else ''} skipped", soft_wrap=True)
+    table = Table()
     for col in ("agent", "task", "seeds", "steps"):
         table.add_column(col, overflow="fold")  # a narrow terminal wraps a variant's long name, never cuts it
     for g in p.groups:
@@ -474,6 +488,38 @@ def verify(
         raise typer.Exit(1)
 
 
+@app.command("check-agent")
+def check_agent(
+    name: Annotated[str, typer.Argument(help="the agent: a built-in one, module:Class, or a name an installed "
+                                             "package registers")],
+    task: Annotated[str | None, typer.Option(help="the task it trains on (default: reacher-easy, two action "
+                                                  "dimensions)")] = None,
+) -> None:
+    """Check in a minute or two that an agent keeps what docs/agents.md says every agent must: documented
+    shapes, finite losses, a seed's numbers the same alone and in a group, and an exact resume; exit 1
+    where one fails."""
+    from harness import conformance
+    from harness.env import TASKS
+
+    if ":" in name:
+        import_from_working_dir()
+    task = task or conformance.TASK
+    if task not in TASKS:
+        raise unknown("task", task, TASKS)
+    import torch
+
+    torch.set_num_threads(1)  # as a worker of `run` trains
+    results = conformance.check(name, task, lambda line: console.print(line, soft_wrap=True))
+    table = Table(title=f"check-agent {name} on {task}")
+    for col in ("property", "result", "first difference, or what was tried"):
+        table.add_column(col, overflow="fold")
+    for r in results:
+        table.add_row(r.name, "pass" if r.passed else "[red]FAIL[/red]", r.detail)
+    console.print(table)
+    if not all(r.passed for r in results):
+        raise typer.Exit(1)
+
+
 @app.command()
 def bench(
     task: Annotated[str, typer.Option(help="the task every side trains on")] = "cartpole-swingup",
@@ -527,6 +573,8 @@ def one_line_warning(message, category, filename, lineno, file=None, line=None) 
 
 
 def main() -> None:
+    global console
+    console = stdout_console()  # for the stdout of this call, which a caller in-process may have redirected
     warnings.showwarning = one_line_warning
     try:
         code = app(standalone_mode=False, prog_name="harness")
