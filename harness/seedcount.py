@@ -17,7 +17,8 @@ from scipy.stats import nct, norm, t
 
 from harness import stats, store
 from harness.errors import UserError, unknown
-from harness.report import at_final, fmt, md_table, rng_for, seed_scores, side_by_side
+from harness.report.markdown import fmt, md_table
+from harness.report.scores import at_final, rng_for, seed_scores, side_by_side
 
 SEED_COUNTS = (3, 5, 10, 20)
 LEVEL, ALPHA, POWER = 0.95, 0.05, 0.8
@@ -96,7 +97,7 @@ def pair(task: str, agent: str, other: str, step: int, a: np.ndarray, b: np.ndar
 
 
 def final_cells(scores: pd.DataFrame) -> pd.DataFrame:
-    """`cell` for every (agent, task) at its final evaluation (`report.at_final`)."""
+    """`cell` for every (agent, task) at its final evaluation (`report.scores.at_final`)."""
     final = at_final(scores)
     return pd.DataFrame([cell(task, agent, int(g["step"].max()), g["return"].to_numpy())
                          for (agent, task), g in final.groupby(["agent", "task"])])
@@ -104,7 +105,7 @@ def final_cells(scores: pd.DataFrame) -> pd.DataFrame:
 
 def pairs(scores: pd.DataFrame, compared: list[tuple[str, str]], delta: float | None, seed: int,
           reps: int) -> pd.DataFrame:
-    """`pair` for each pair on each task both have, where both stood (`report.side_by_side`)."""
+    """`pair` for each pair on each task both have, where both stood (`report.scores.side_by_side`)."""
     return pd.DataFrame([pair(task, agent, other, step, a, b, delta, seed, reps)
                          for agent, other in compared
                          for task, (step, a, b) in side_by_side(scores, agent, other).items()])
@@ -134,21 +135,6 @@ def section(cells: pd.DataFrame, needs: pd.DataFrame, seed: int, reps: int) -> l
             "percentiles of the seeds needed. A resample cannot spread wider than the seeds it draws from, so the "
             "interval leans low: with 5 seeds per arm it held the true count about 2 times in 3 in simulation, "
             "and where it missed, more seeds were needed than its upper end.", ""]
-
-
-def report_section(scores: pd.DataFrame, compared: list[tuple[str, str]], seed: int,
-                   reps: int) -> tuple[list[str], dict[str, pd.DataFrame]]:
-    """`harness report`'s section on seed counts, for every cell and the pairs of its pairs table, and
-    its two tables by name; nothing where no pair is compared."""
-    needs = pairs(scores, compared, None, seed, reps)
-    if needs.empty:
-        return [], {}
-    cells = final_cells(scores)
-    return (["### How many seeds", "",
-             "Each cell at its final evaluation, and each pair of the table above where both stood, the difference "
-             "to detect being the one observed; `harness seeds FOLDER --a A --b B [--delta D]` gives one pair's "
-             "rows, or those for another difference.", "", *section(cells, needs, seed, reps)],
-            {"seed_half_widths": cells, "seeds_needed": needs})
 
 
 def compare(directory: Path, agent: str, other: str, task: str | None, delta: float | None, seed: int = 0,

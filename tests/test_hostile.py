@@ -236,8 +236,8 @@ def test_a_malformed_config_is_one_line_for_run_and_record(trained, tmp_path, mo
     one_line_error(capsys, "config.json", message)
     assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
     with pytest.warns(UserWarning, match="shown without its configuration"):
-        from harness import report
-        assert list(report.read_runs(root / "smoke")["state"]) == ["done"]
+        from harness.report.merge import read_runs
+        assert list(read_runs(root / "smoke")["state"]) == ["done"]
 
 
 def test_a_policy_that_does_not_fit_its_config_is_one_line(trained, tmp_path, monkeypatch, capsys):
@@ -409,13 +409,15 @@ def test_a_report_reads_what_it_needs_of_an_agent_from_config_json(trained, tmp_
     root = copy_of(trained, tmp_path)
     meta = store.read_config(store.run_dir(root, "smoke", "sac", TASK, 0))
     assert (meta["soft_critic"], meta["obs_dim"], meta["act_dim"]) == (True, 5, 1)
-    from harness import report
+    from harness.report.merge import read_runs
+    from harness.report.overestimation import soft_critics
+    from harness.report.temperature import action_dims
 
-    runs = report.read_runs(root / "smoke").assign(base_agent="notes:Zen")  # no code by that name is looked for
-    assert report.soft_critics(runs) == {"sac"}
-    assert report.action_dims(runs.assign(act_dim=7), [TASK]) == {TASK: 7}  # the task's env is not built for it
+    runs = read_runs(root / "smoke").assign(base_agent="notes:Zen")  # no code by that name is looked for
+    assert soft_critics(runs) == {"sac"}
+    assert action_dims(runs.assign(act_dim=7), [TASK]) == {TASK: 7}  # the task's env is not built for it
     with pytest.warns(UserWarning, match="no action size known for made_up-task"):
-        assert report.action_dims(runs.assign(act_dim=None), [TASK, "made_up-task"]) == {TASK: 1, "made_up-task": None}
+        assert action_dims(runs.assign(act_dim=None), [TASK, "made_up-task"]) == {TASK: 1, "made_up-task": None}
 
 
 def test_record_imports_an_outside_agent_only_when_the_user_names_it(trained, tmp_path, monkeypatch, capsys):

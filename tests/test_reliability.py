@@ -80,8 +80,8 @@ def test_sigkill_then_same_command_resumes_exactly(tmp_path, reference, monkeypa
     assert store.read_json(runs(tmp_path)[0] / "status.json")["state"] != "done"
     assert cli_main(monkeypatch, "status", str(tmp_path / "smoke")) == 0
     assert "2 interrupted" in capsys.readouterr().out
-    from harness import report  # the report sees the same state as `status`
-    assert list(report.read_runs(tmp_path / "smoke")["state"]) == ["interrupted", "interrupted"]
+    from harness.report.merge import read_runs  # the report sees the same state as `status`
+    assert list(read_runs(tmp_path / "smoke")["state"]) == ["interrupted", "interrupted"]
 
     assert cli_main(monkeypatch, *RUN, "--out", str(tmp_path)) == 0
     printed = capsys.readouterr().out

@@ -9,7 +9,19 @@ import pandas as pd
 import pytest
 
 from conftest import cli_main
-from harness import report, runstate, stats, store
+from harness import reference, report, runstate, stats, store
+from harness.report import aggregates
+from harness.report.aggregates import aggregate_table, improvement_table
+from harness.report.bands import bandless, bandless_note, curve
+from harness.report.builtin import COLORS, ordered
+from harness.report.curves import learning_curves_figure, published_entries
+from harness.report.merge import read_runs
+from harness.report.overestimation import soft_critics
+from harness.report.pairs import pairs_table
+from harness.report.protocol import run_protocol, shared_protocol
+from harness.report.scores import at_budget, seed_scores
+from harness.report.style import FIXED_YLIM, TINY_SPAN, YLIMS, Style, palette, return_label, save
+from harness.report.temperature import temperature_figure
 
 SUITE = "synth"
 STEPS = list(range(0, 500_001, 50_000))
@@ -19,7 +31,7 @@ OFFSET = [0.0, 10.0, 20.0, 100.0]  # per seed; seed 3 is the outlier the IQM dro
 EPISODES = 2  # evaluation episodes per evaluation
 CONFIG = {"steps": 500_000, "gamma": 0.99, "eval_episodes": EPISODES, "action_repeat": 1}
 PROTOCOL = {"eval_episodes": EPISODES, "eval_action": "deterministic (tanh of the mean for SAC)"}
-OURS = report.run_protocol({"config": CONFIG, "protocol": PROTOCOL})
+OURS = run_protocol({"config": CONFIG, "protocol": PROTOCOL})
 START = {"time": "2026-01-01T00:00:00+00:00", "git_commit": "0123456789abcdef", "machine": {"cpu": "test cpu"}}
 RESUMED = 300_000  # sac/cartpole-swingup's second start; sac/reacher-easy's seeds 2-3 have only this one on record
 
@@ -137,7 +149,7 @@ def test_published_numbers_sit_beside_ours_at_the_same_step(made):
 def test_at_budget_reads_the_last_evaluation_before_it_from_seeds_that_got_there():
     scores = pd.DataFrame({"agent": "a", "task": "t", "seed": [0, 0, 0, 1, 1],
                            "step": [0, 60_000, 120_000, 0, 60_000], "return": [1.0, 2.0, 3.0, 10.0, 20.0]})
-    vals = report.at_budget(scores, 100_000)
+    vals = at_budget(scores, 100_000)
     assert vals[["seed", "step", "return"]].values.tolist() == [[0, 60_000, 2.0]]
 
 
@@ -168,10 +180,10 @@ def test_aggregates_match_hand_computed_values(made):
 
 
 def test_aggregates_are_deterministic_under_a_seed(suite):
-    scores = report.seed_scores(store.load(suite, "evals"))
-    a, b = report.aggregate_table(scores, 5, 200), report.aggregate_table(scores, 5, 200)
+    scores = seed_scores(store.load(suite, "evals"))
+    a, b = aggregate_table(scores, 5, 200), aggregate_table(scores, 5, 200)
     pd.testing.assert_frame_equal(a, b)
-    assert not a["ci_low"].equals(report.aggregate_table(scores, 6, 200)["ci_low"])
+    assert not a["ci_low"].equals(aggregate_table(scores, 6, 200)["ci_low"])
 
 
 BAND_SEEDS = pd.DataFrame({"step": [0, 0, 0], "return": [1.0, 2.0, 6.0]})  # mean 3, sample std sqrt(7)
@@ -183,12 +195,12 @@ BAND_SEEDS = pd.DataFrame({"step": [0, 0, 0], "return": [1.0, 2.0, 6.0]})  # mea
     ("none", 0.0),
 ])
 def test_bands_around_the_mean(band, half):
-    c = report.curve(BAND_SEEDS, "return", band).iloc[0]
+    c = curve(BAND_SEEDS, "return", band).iloc[0]
     assert (c["mean"], c["lo"], c["hi"]) == pytest.approx((3.0, 3.0 - half, 3.0 + half))
 
 
 def test_minmax_band_is_the_seeds_range():
-    c = report.curve(BAND_SEEDS, "return", "minmax").iloc[0]
+    c = curve(BAND_SEEDS, "return", "minmax").iloc[0]
     assert (c["lo"], c["hi"]) == (1.0, 6.0)
 
 
@@ -199,7 +211,7 @@ def test_the_t_interval_covers_at_about_the_nominal_rate_with_5_seeds():
     draws = rng.normal(10.0, 3.0, size=(trials, 5))
     covered = 0
     for x in draws:
-        c = report.curve(pd.DataFrame({"step": 0, "return": x}), "return", "ci").iloc[0]
+        c = curve(pd.DataFrame({"step": 0, "return": x}), "return", "ci").iloc[0]
         covered += c["lo"] <= 10.0 <= c["hi"]
     assert 0.93 <= covered / trials <= 0.97
 
@@ -270,29 +282,29 @@ def test_cli_report_on_a_folder_without_runs_exits_2(tmp_path, monkeypatch, caps
 
 
 def test_the_same_runs_published_twice_count_once():
-    refs = report.reference.load()
+    refs = reference.load()
     walk = refs[(refs["agent"] == "sac") & (refs["task"] == "humanoid-walk") & (refs["env_steps"] == 500_000)]
     assert list(walk["mean_return"]).count(185.1) == 1  # SimBa's runs, also shipped as SimbaV2's baseline
     assert "SimBa repo" in set(walk["label"])
-    assert not report.reference.republished(refs).any()
+    assert not reference.republished(refs).any()
     # TD-MPC2's and pytorch_sac's humanoid-walk agree at 100k (1.1 ± 0.3, 3 seeds) but not later: both stay.
     first = refs[(refs["agent"] == "sac") & (refs["task"] == "humanoid-walk") & (refs["env_steps"] == 100_000)]
     assert {"TD-MPC2 repo", "pytorch_sac"} <= set(first["label"])
 
 
 def test_a_runs_protocol_names_its_return_axis():
-    assert report.return_label(OURS) == f"return, {EPISODES} deterministic episodes"
-    assert report.return_label(report.run_protocol({})) == "evaluation return"  # nothing on record, nothing claimed
+    assert return_label(OURS) == f"return, {EPISODES} deterministic episodes"
+    assert return_label(run_protocol({})) == "evaluation return"  # nothing on record, nothing claimed
 
 
 def test_protocol_differences_name_what_a_published_row_measured_otherwise():
-    refs = report.reference.load()
+    refs = reference.load()
     dreamer = refs[refs["label"] == "DreamerV3 scores"].iloc[0]
     spinning_up = refs[refs["label"] == "SpinningUp (LQNew)"].iloc[0]
     ten = {**OURS, "episodes": spinning_up["episodes"]}  # our protocol with SpinningUp's episode count
-    assert report.reference.protocol_differences(dreamer, ten) == [
+    assert reference.protocol_differences(dreamer, ten) == [
         "logged episode", "1 episode", "policy ?", "action repeat ?"]
-    assert report.reference.protocol_differences(spinning_up, ten) == []
+    assert reference.protocol_differences(spinning_up, ten) == []
 
 
 def test_each_performance_table_says_how_many_comparisons_it_makes(made):
@@ -316,12 +328,12 @@ def rising(tops: dict[str, float]) -> pd.DataFrame:
                          for step in steps])
 
 
-def style(ylim: str = "task") -> report.Style:
-    return report.Style(report.palette(["sac", "td3"]), "std", ylim, OURS)
+def style(ylim: str = "task") -> Style:
+    return Style(palette(["sac", "td3"]), "std", ylim, OURS)
 
 
 def test_learning_curves_fill_every_slot_with_a_panel_or_the_key():
-    fig = report.learning_curves_figure(rising(FIVE), report.reference.load(), style(), per_seed=False)
+    fig = learning_curves_figure(rising(FIVE), reference.load(), style(), per_seed=False)
     drawn = [ax for ax in fig.axes if ax.lines or ax.collections]
     keys = [ax for ax in fig.axes if ax.get_legend() is not None]
     assert all(ax.get_visible() for ax in fig.axes)
@@ -333,28 +345,28 @@ def test_learning_curves_fill_every_slot_with_a_panel_or_the_key():
 def test_one_task_with_a_long_key_below_keeps_a_panel_of_the_usual_height():
     # cheetah-run alone, with the published sources beside it: the key below it runs to ten lines.
     curves = rising({"cheetah-run": 300.0})
-    fig = report.learning_curves_figure(curves, report.reference.load(), style(), per_seed=False)
+    fig = learning_curves_figure(curves, reference.load(), style(), per_seed=False)
     fig.draw_without_rendering()
     panel = next(ax for ax in fig.axes if ax.lines and ax.get_title() == "cheetah-run")
     assert panel.get_position().height * fig.get_figheight() > 2.0  # inches; it was squashed to under 1
 
 
 def test_the_y_range_is_per_task_or_fixed_and_a_tiny_range_says_so():
-    no_refs = report.reference.load()[:0]
-    tiny = {task for task, top in FIVE.items() if top < report.TINY_SPAN}  # the others span many times more
+    no_refs = reference.load()[:0]
+    tiny = {task for task, top in FIVE.items() if top < TINY_SPAN}  # the others span many times more
     assert tiny == {"humanoid-walk"}
-    for ylim in report.YLIMS:
-        fig = report.learning_curves_figure(rising(FIVE), no_refs, style(ylim), per_seed=False)
+    for ylim in YLIMS:
+        fig = learning_curves_figure(rising(FIVE), no_refs, style(ylim), per_seed=False)
         panels = {ax.get_title().splitlines()[0]: ax for ax in fig.axes if ax.lines}
         assert set(panels) == set(FIVE)
         for task, ax in panels.items():
-            assert ax.get_ylabel() == report.return_label(OURS)
+            assert ax.get_ylabel() == return_label(OURS)
             assert ("our returns span only" in ax.get_title()) == (task in tiny)
             if ylim == "fixed":
-                assert ax.get_ylim() == report.FIXED_YLIM
+                assert ax.get_ylim() == FIXED_YLIM
             else:
                 top = ax.get_ylim()[1]
-                assert top < report.FIXED_YLIM[1] and (task not in tiny or top < report.TINY_SPAN)
+                assert top < FIXED_YLIM[1] and (task not in tiny or top < TINY_SPAN)
 
 
 def test_cli_report_rejects_an_unknown_y_range_in_one_line(suite, tmp_path, monkeypatch, capsys):
@@ -363,27 +375,27 @@ def test_cli_report_rejects_an_unknown_y_range_in_one_line(suite, tmp_path, monk
 
 
 def test_published_sources_are_keyed_in_their_agents_colours():
-    refs = report.reference.load()
+    refs = reference.load()
     shown = refs[(refs["label"] == "SpinningUp (LQNew)") & (refs["task"] == "cartpole-swingup")]
-    agents = report.ordered(shown["agent"].unique())
+    agents = ordered(shown["agent"].unique())
     assert len(agents) > 1
-    st = report.Style(report.palette(agents), "ci", "task", OURS)
-    (handle, label), = report.published_entries(shown, ["SpinningUp (LQNew)"], st)
+    st = Style(palette(agents), "ci", "task", OURS)
+    (handle, label), = published_entries(shown, ["SpinningUp (LQNew)"], st)
     assert [marker.get_color() for marker in handle] == [st.color(a) for a in agents]
     assert "⚠" in label and "episodes" in label  # SpinningUp averages 10 episodes, these runs 2
 
 
 def test_agents_of_one_report_never_share_a_colour():
     agents = ["sac", "sac.precision-bf16", "sac.precision-fp32", "td3"]
-    colors = report.palette(agents)
-    assert len(set(colors.values())) == len(agents) and colors["sac"] == report.COLORS["sac"]
+    colors = palette(agents)
+    assert len(set(colors.values())) == len(agents) and colors["sac"] == COLORS["sac"]
 
 
 def test_two_arms_of_one_agent_take_far_apart_hues():
     import colorsys
     from matplotlib.colors import to_rgb
 
-    colors = report.palette(["sac.precision-bf16", "sac.precision-fp32"])
+    colors = palette(["sac.precision-bf16", "sac.precision-fp32"])
     hue = [colorsys.rgb_to_hsv(*to_rgb(c))[0] for c in colors.values()]
     assert 0.25 <= abs(hue[0] - hue[1]) <= 0.75  # at least a quarter of the hue circle apart
 
@@ -392,14 +404,14 @@ def test_a_sweep_is_coloured_in_the_order_of_its_values():
     from matplotlib.colors import to_rgb
 
     members = {"sac-fixed.alpha-0.1": 0.1, "sac-fixed.alpha-0.001": 0.001, "sac-fixed.alpha-0.01": 0.01}
-    colors = report.palette(["sac", "td3", *members], {("sac-fixed", "alpha"): members})
+    colors = palette(["sac", "td3", *members], {("sac-fixed", "alpha"): members})
     # plasma runs dark to light: each larger value a brighter colour
     brightness = [sum(to_rgb(colors[a])) for a in sorted(members, key=members.get)]
     assert brightness == sorted(brightness) and len(set(brightness)) == 3
-    assert colors["sac"] == report.COLORS["sac"] and colors["td3"] == report.COLORS["td3"]
+    assert colors["sac"] == COLORS["sac"] and colors["td3"] == COLORS["td3"]
     assert len(set(colors.values())) == 5
     # A sweep of one value (a suite may name one) takes the colormap's first colour.
-    one = report.palette(["sac", "sac-fixed.alpha-0.05"], {("sac-fixed", "alpha"): {"sac-fixed.alpha-0.05": 0.05}})
+    one = palette(["sac", "sac-fixed.alpha-0.05"], {("sac-fixed", "alpha"): {"sac-fixed.alpha-0.05": 0.05}})
     assert one["sac-fixed.alpha-0.05"] != one["sac"]
 
 
@@ -425,14 +437,14 @@ def test_each_pair_task_by_task(made):
 def test_a_pair_is_compared_where_both_sides_stood_not_at_each_ones_end():
     rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": step, "return": 10.0 * step + seed}
             for agent, last in (("sac", 30), ("td3", 20)) for seed in range(3) for step in range(0, last + 1, 10)]
-    row = report.pairs_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50).iloc[0]
+    row = pairs_table(pd.DataFrame(rows), [("sac", "td3")], seed=0, reps=50).iloc[0]
     assert (row["step"], row["n_agent"], row["n_other"], row["mean_diff"]) == (20, 3, 3, 0.0)
 
 
 def test_a_cell_shows_one_iqm_interval_in_every_pair_it_is_in():
     rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": 10, "return": float(seed * k)}
             for k, agent in enumerate(["sac", "td3", "ddpg"], start=1) for seed in range(5)]
-    t = report.pairs_table(pd.DataFrame(rows), [("sac", "td3"), ("sac", "ddpg")], seed=0, reps=200)
+    t = pairs_table(pd.DataFrame(rows), [("sac", "td3"), ("sac", "ddpg")], seed=0, reps=200)
     assert t["iqm_agent_low"].nunique() == 1 and t["iqm_agent_high"].nunique() == 1
 
 
@@ -441,7 +453,7 @@ def test_the_final_probability_of_improvement_holds_a_cell_still_training_where_
     rows = [{"agent": agent, "task": "cartpole-swingup", "seed": seed, "step": step,
              "return": float(step + (5 if agent == "sac" else 0) + seed)}
             for agent, last in (("sac", 20), ("td3", 30)) for seed in range(3) for step in range(0, last + 1, 10)]
-    poi = report.improvement_table(pd.DataFrame(rows), [("sac", "td3")])
+    poi = improvement_table(pd.DataFrame(rows), [("sac", "td3")])
     assert poi.set_index("budget").at["final", "probability"] > 0.5
 
 
@@ -464,20 +476,20 @@ def test_a_variant_not_started_yet_is_no_unknown_agent():
     ])
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert report.soft_critics(runs) == {"sac-fixed.alpha-0.1"}
+        assert soft_critics(runs) == {"sac-fixed.alpha-0.1"}
 
 
 def test_runs_not_started_yet_leave_the_protocol_as_the_started_ones_say(tmp_path):
     root = make_suite(tmp_path)
     (store.run_dir(tmp_path, SUITE, "td3", "cartpole-swingup", 3) / "config.json").unlink()  # queued, as planning leaves it
-    runs = report.read_runs(root)
+    runs = read_runs(root)
     assert not runs["configured"].all()
-    assert report.shared_protocol(runs) == OURS
+    assert shared_protocol(runs) == OURS
 
 
 def test_a_sweeps_members_are_listed_in_the_order_of_their_values():
     names = ["sac-fixed.alpha-10", "td3", "sac-fixed.alpha-3", "sac-fixed.alpha-3e-05", "sac", "sac-fixed.alpha-0.3"]
-    assert report.ordered(names) == ["sac", "td3", "sac-fixed.alpha-3e-05", "sac-fixed.alpha-0.3",
+    assert ordered(names) == ["sac", "td3", "sac-fixed.alpha-3e-05", "sac-fixed.alpha-0.3",
                                      "sac-fixed.alpha-3", "sac-fixed.alpha-10"]
 
 
@@ -488,7 +500,7 @@ def test_a_title_wider_than_its_figure_is_saved_whole(tmp_path):
     fig = Figure(figsize=(3, 2), layout="constrained")
     fig.subplots().plot([0, 1], [0, 1])
     title = fig.suptitle("a title far wider than a single three-inch panel, as a one-task report has it")
-    report.save(fig, tmp_path, "narrow")
+    save(fig, tmp_path, "narrow")
     width_px = title.get_window_extent().width * 110 / fig.dpi  # the PNG is saved at 110 dpi
     assert imread(tmp_path / "narrow.png").shape[1] >= width_px
 
@@ -499,8 +511,8 @@ def test_a_temperature_axis_with_few_powers_of_ten_is_labelled_between_them():
     steps = np.arange(1_000, 30_001, 1_000)
     train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
                           "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
-    fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), "none", "task", OURS),
-                                   {"cartpole-swingup": 1})
+    fig = temperature_figure(train, Style(palette(["sac"]), "none", "task", OURS),
+                             {"cartpole-swingup": 1})
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
     shown = [t for t in ax.yaxis.get_majorticklocs() if lo <= t <= hi]
@@ -511,17 +523,17 @@ def test_a_curve_one_seed_reached_is_named_where_its_band_has_no_width():
     scores = rising({"cheetah-run": 300.0, "walker-run": 400.0})
     lone = (scores["agent"] == "td3") & (scores["task"] == "walker-run") & (scores["seed"] == 1)
     scores = scores[~(lone & (scores["step"] == 100_000))]  # td3's seed 1 on walker-run stopped at 50k
-    assert report.bandless(scores, "std") == report.bandless(scores, "ci") == ["td3 on walker-run"]
-    assert report.bandless(scores, "minmax") == report.bandless(rising(FIVE), "std") == []
-    fig = report.learning_curves_figure(scores, report.reference.load()[:0], style(), per_seed=False)
+    assert bandless(scores, "std") == bandless(scores, "ci") == ["td3 on walker-run"]
+    assert bandless(scores, "minmax") == bandless(rising(FIVE), "std") == []
+    fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False)
     assert "no band where one seed alone was evaluated (td3 on walker-run)" in fig._suptitle.get_text()
-    assert report.bandless_note(["a", "b", "c", "d"]) == "; no band where one seed alone was evaluated (4 curves)"
+    assert bandless_note(["a", "b", "c", "d"]) == "; no band where one seed alone was evaluated (4 curves)"
     steps = np.arange(1_000, 30_001, 1_000)
     train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
                           "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
     for band, said in (("ci", True), ("minmax", False)):
-        fig = report.temperature_figure(train, report.Style(report.palette(["sac"]), band, "task", OURS),
-                                       {"cartpole-swingup": 1})
+        fig = temperature_figure(train, Style(palette(["sac"]), band, "task", OURS),
+                                 {"cartpole-swingup": 1})
         assert ("(sac on cartpole-swingup)" in fig._suptitle.get_text()) == said
 
 
@@ -530,5 +542,5 @@ def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
     poi = pd.DataFrame([{"budget": b, "agent": "sac", "other": o, "probability": 0.6, "ci_low": 0.4,
                          "ci_high": 0.8, "n_tasks": 2} for b, o in (("final", "td3"), ("100k", "td3"),
                                                                      ("final", "ddpg"))])
-    text = "\n".join(report.aggregates_section(pd.DataFrame(columns=["budget"]), poi, 200))
+    text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200))
     assert "The table makes 3 comparisons (2 pairs, 2 budgets; a pair appears at a budget only where both" in text

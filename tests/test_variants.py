@@ -84,8 +84,8 @@ def test_a_sweep_trains_records_and_reports_as_agents(tmp_path, monkeypatch, cap
     assert cli_main(monkeypatch, "record", str(out / "study"), "--agent", "sac-fixed.alpha-0.1",
                 "--task", "cartpole-swingup") == 0
     assert (run / "rollouts" / "step_200.rrd").exists()
-    from harness import report
-    runs = report.read_runs(out / "study")
+    from harness.report.merge import read_runs
+    runs = read_runs(out / "study")
     assert list(runs["agent"]) == ["sac-fixed.alpha-0.1"] and list(runs["base_agent"]) == ["sac-fixed"]
     capsys.readouterr()
     assert cli_main(monkeypatch, *args, "--agents", "sac-fixed.alpha-0.3") == 2
@@ -212,7 +212,8 @@ def test_report_keeps_only_the_agents_asked_for(two_folders, tmp_path, monkeypat
 def test_a_run_not_started_in_one_folder_is_not_an_arm(two_folders, tmp_path):
     import shutil
 
-    from harness import report, runstate
+    from harness import runstate
+    from harness.report.merge import merge
 
     other = tmp_path / "other" / "study"
     shutil.copytree(two_folders / "learned" / "study", other)
@@ -224,14 +225,15 @@ def test_a_run_not_started_in_one_folder_is_not_an_arm(two_folders, tmp_path):
     shutil.rmtree(pending)
     pending.mkdir()
     runstate.queue(pending)
-    runs, _, _ = report.merge([two_folders / "learned" / "study", other])
+    runs, _, _ = merge([two_folders / "learned" / "study", other])
     assert sorted(runs["agent"]) == ["sac.lr-0.0003", "sac.lr-0.0003", "sac.lr-0.001"]
 
 
 def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
     """One member two evaluations behind: every point of its task, and sac's band, are read at its
     step, from the same seeds for both measures; learned alpha is sac's alpha at that step."""
-    from harness import report
+    from harness.report.sensitivity import sensitivity, sensitivity_rows
+    from harness.report.style import Style, palette
 
     members = {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}
     rows, train = [], []
@@ -242,9 +244,9 @@ def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
             if agent == "sac":
                 train += [{"agent": agent, "task": "t", "seed": seed, "step": step, "alpha": 0.01 * (seed + 1) * step}
                           for step in (25, 35, 45)]
-    style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
-                         {"episodes": "1", "policy": "deterministic"})
-    _, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(train), members, "alpha", style)
+    style = Style(palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
+                  {"episodes": "1", "policy": "deterministic"})
+    _, table = sensitivity(pd.DataFrame(rows), pd.DataFrame(train), members, "alpha", style)
     assert set(table["step"]) == {30}
     final = table[table["measure"] == "final evaluation"].set_index("agent")
     assert final.at["sac", "mean"] == final.at["sac-fixed.alpha-0.1", "mean"] == 30 + 100  # seeds 0-2 at step 30
@@ -257,23 +259,24 @@ def test_a_sweep_is_read_where_every_member_and_learned_alpha_have_reached():
     assert (alpha["lo"], alpha["hi"]) == (0.25, 0.75)
     # Each member's distance from it in decades, in the table and in report.md's rows.
     assert final.at["sac-fixed.alpha-0.1", "decades_from_learned"] == pytest.approx(np.log10(0.1 / alpha["alpha"]))
-    text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    text = "\n".join(sensitivity_rows(table, "alpha"))
     assert "| decades from learned α |" in text and f"| t | 0.01 | {np.log10(0.01 / alpha['alpha']):+.2f} | 30 |" in text
 
 
 def one_alpha_against_sac(fixed: list[float]):
     """The sensitivity figure and table of `sac-fixed` at α = 0.01 against `sac` returning 100, 300
     and 500 on seeds 0, 1, 2 of one task, one evaluation each; and the member's final row."""
-    from harness import report
+    from harness.report.sensitivity import sensitivity
+    from harness.report.style import Style, palette
 
     members = {"sac-fixed.alpha-0.01": 0.01}
     returns = {"sac": [100.0, 300.0, 500.0], "sac-fixed.alpha-0.01": fixed}
     rows = [{"agent": agent, "task": "t", "seed": seed, "step": 10, "return": r}
             for agent, rs in returns.items() for seed, r in enumerate(rs)]
-    style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
-                         {"episodes": "1", "policy": "deterministic"})
-    fig, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
-                                    members, "alpha", style)
+    style = Style(palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
+                  {"episodes": "1", "policy": "deterministic"})
+    fig, table = sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
+                             members, "alpha", style)
     return fig, table, table[(table["measure"] == "final evaluation") & (table["agent"] != "sac")].iloc[0]
 
 
@@ -287,7 +290,7 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     """Three seeds whose runs under both settings move together (a seed's shared streams): the
     paired interval is that of the per-seed differences, narrower than Welch's, and the report
     lists it beside Welch's with the count of comparisons."""
-    from harness import report
+    from harness.report.sensitivity import sensitivity_rows
 
     fig, table, row = one_alpha_against_sac([90.0, 280.0, 470.0])  # differences -10, -20, -30
     half = scipy.stats.t.ppf(0.975, 2) * 10 / np.sqrt(3)  # the differences' std is 10
@@ -296,7 +299,7 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
     assert row["diff_hi"] - row["diff_lo"] > 10 * (row["paired_hi"] - row["paired_lo"])
     assert row["pair_correlation"] == pytest.approx(1.0, abs=0.01)
     assert row["by_seed"] == "-10.0 -20.0 -30.0" and row["same_sign"] == 3  # seeds 0, 1, 2
-    text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    text = "\n".join(sensitivity_rows(table, "alpha"))
     assert "| -20.0 [" in text and "| -10.0 -20.0 -30.0 (3/3) |" in text
     assert "| t | 0.01 | 10 | 3 | 280.0 | -20.0 |" in text and "(3, r = 1.00)" in text
     # Three seeds that all agree are still too few to show a difference of 20 (t with 2 degrees of freedom).
@@ -323,28 +326,29 @@ def test_each_member_is_set_against_learned_alpha_seed_by_seed_as_well():
 def test_each_row_is_read_by_the_alpha_studys_rule(paired, welch, agree, pairs, expected):
     """reports/alpha-100k/README.md's plan: the paired interval decides where at least four fifths of
     the pairs share its sign, Welch's where fewer do; a paired interval holding 0 is a match."""
-    from harness import report
+    from harness.report.sensitivity import reading
 
     row = pd.Series({"paired_lo": paired[0], "paired_hi": paired[1], "diff_lo": welch[0], "diff_hi": welch[1],
                      "same_sign": agree, "n_pairs": pairs})
-    assert report.reading(row) == expected
+    assert reading(row) == expected
 
 
 def test_a_seed_missing_on_one_side_leaves_the_paired_interval_centred_on_the_pairs():
     """sac has seeds 0-2, the member 0-1 (differences -10, -20): the difference of means (-115 here)
     is not the paired interval's centre, and the figure draws the pairs' mean with it. A second task
     whose reference has not run yet has no difference to draw, and no row in the table."""
-    from harness import report
+    from harness.report.sensitivity import sensitivity, sensitivity_rows
+    from harness.report.style import Style, palette
 
     members = {"sac-fixed.alpha-0.01": 0.01}
     returns = {("sac", "t"): [100.0, 300.0, 500.0], ("sac-fixed.alpha-0.01", "t"): [90.0, 280.0],
                ("sac-fixed.alpha-0.01", "u"): [1.0, 2.0]}
     rows = [{"agent": agent, "task": task, "seed": seed, "step": 10, "return": r}
             for (agent, task), rs in returns.items() for seed, r in enumerate(rs)]
-    style = report.Style(report.palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
-                         {"episodes": "1", "policy": "deterministic"})
-    fig, table = report.sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
-                                    members, "alpha", style)
+    style = Style(palette(["sac", *members], {("sac-fixed", "alpha"): members}), "ci", "task",
+                  {"episodes": "1", "policy": "deterministic"})
+    fig, table = sensitivity(pd.DataFrame(rows), pd.DataFrame(columns=["agent", "task", "seed", "step", "alpha"]),
+                             members, "alpha", style)
     row = table[(table["measure"] == "final evaluation") & (table["agent"] != "sac") & (table["task"] == "t")].iloc[0]
     half = scipy.stats.t.ppf(0.975, 1) * np.std([-10.0, -20.0], ddof=1) / np.sqrt(2)
     assert (row["minus_sac"], row["paired_mean"], row["n_pairs"]) == (-115.0, -15.0, 2)
@@ -352,37 +356,38 @@ def test_a_seed_missing_on_one_side_leaves_the_paired_interval_centred_on_the_pa
     below = [ax for ax in fig.axes if ax.get_ylabel() == "fixed α − sac (return)"]
     (bar,) = below[0].containers
     assert bar.lines[0].get_ydata().tolist() == [-15.0] and not below[1].containers
-    text = "\n".join(report.sensitivity_rows(table, "alpha"))
+    text = "\n".join(sensitivity_rows(table, "alpha"))
     assert "| t | 0.01 |" in text and "| u |" not in text and "The table makes 1 comparison:" in text
 
 
 def test_a_sweep_value_that_is_no_finite_number_is_no_sweep_member():
     # A results folder from elsewhere may hold NaN or Infinity (json reads both): on the log axis
     # they stopped the report with a traceback.
-    from harness import report
+    from harness.report.merge import sweeps
 
     runs = pd.DataFrame({"agent": ["sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-x", "sac-fixed.alpha-y"],
                          "base_agent": "sac-fixed",
                          "overrides": ['{"alpha": 0.01}', '{"alpha": 0.1}', '{"alpha": Infinity}', '{"alpha": NaN}']})
-    assert report.sweeps(runs) == {("sac-fixed", "alpha", ""): {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}}
+    assert sweeps(runs) == {("sac-fixed", "alpha", ""): {"sac-fixed.alpha-0.01": 0.01, "sac-fixed.alpha-0.1": 0.1}}
 
 
 GRID = {f"sac-fixed.alpha-{a:g}.tau-{t:g}": {"alpha": a, "tau": t} for a in (0.01, 0.1) for t in (0.005, 0.01)}
 
 
 def test_a_grid_is_one_sweep_per_key_and_setting_of_the_others_each_member_its_own_colour():
-    from harness import report
+    from harness.report.merge import sweeps
+    from harness.report.style import palette
 
     runs = pd.DataFrame({"agent": list(GRID), "base_agent": "sac-fixed",
                          "overrides": [json.dumps(o, sort_keys=True) for o in GRID.values()]})
-    found = report.sweeps(runs)
+    found = sweeps(runs)
     assert found == {
         ("sac-fixed", "alpha", "tau = 0.005"): {"sac-fixed.alpha-0.01.tau-0.005": 0.01, "sac-fixed.alpha-0.1.tau-0.005": 0.1},
         ("sac-fixed", "alpha", "tau = 0.01"): {"sac-fixed.alpha-0.01.tau-0.01": 0.01, "sac-fixed.alpha-0.1.tau-0.01": 0.1},
         ("sac-fixed", "tau", "alpha = 0.01"): {"sac-fixed.alpha-0.01.tau-0.005": 0.005, "sac-fixed.alpha-0.01.tau-0.01": 0.01},
         ("sac-fixed", "tau", "alpha = 0.1"): {"sac-fixed.alpha-0.1.tau-0.005": 0.005, "sac-fixed.alpha-0.1.tau-0.01": 0.01}}
     # Coloured per sweep, the two members at the low end of each slice would share a colour.
-    colors = report.palette(["sac", *GRID], found)
+    colors = palette(["sac", *GRID], found)
     assert len({colors[a] for a in GRID}) == 4 and colors["sac"] not in {colors[a] for a in GRID}
 
 

@@ -1,0 +1,102 @@
+"""The Aggregates section: IQM, mean, median and optimality gap across tasks, and the probability
+that one agent's run beats another's, on return / 1000 since DMC returns lie in [0, 1000]."""
+
+import pandas as pd
+
+from harness import stats
+from harness.report.builtin import ordered
+from harness.report.context import Context
+from harness.report.markdown import md_table, md_text
+from harness.report.scores import rng_for, side_by_side, snapshots, task_scores
+
+POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootstrap: at 5 seeds a side a percentile "
+                "bootstrap collapses to [1, 1] once no runs overlap and then seldom covers, where this one stays near "
+                "95% (`tests/test_stats.py` measures both; it fell to 0.88 where one side's spread was ten times the "
+                "other's). With 5 runs a side all above the other's, it reads about [0.64, 1] on one task.")
+
+
+def aggregate_table(scores: pd.DataFrame, seed: int, reps: int) -> pd.DataFrame:
+    """IQM, mean, median, optimality gap over tasks with stratified bootstrap 95% CIs, per budget and agent.
+
+    An agent is aggregated at a budget only if every task it has data on reached that budget, so
+    that a budget's numbers never silently average over fewer tasks than 'final'."""
+    all_tasks = {a: set(scores.loc[scores["agent"] == a, "task"]) for a in scores["agent"].unique()}
+    rows = []
+    for label, vals in snapshots(scores).items():
+        for agent in ordered(vals["agent"].unique()):
+            per_task = task_scores(vals, agent)
+            if set(per_task) != all_tasks[agent]:
+                continue
+            arrays = [per_task[t] for t in sorted(per_task)]
+            for metric, fn in stats.AGGREGATES.items():
+                point, lo, hi = stats.stratified_ci(arrays, fn, rng_for(seed, f"agg/{label}/{agent}/{metric}"), reps)
+                rows.append({"budget": label, "agent": agent, "metric": metric, "value": point, "ci_low": lo,
+                             "ci_high": hi, "n_tasks": len(arrays), "n_runs": sum(len(a) for a in arrays)})
+    return pd.DataFrame(rows, columns=["budget", "agent", "metric", "value", "ci_low", "ci_high", "n_tasks", "n_runs"])
+
+
+def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.DataFrame:
+    """P(agent > other) for each pair over the tasks both have, with score intervals: at
+    `final`, each task at the furthest step both sides reached; at a budget, where both reached it."""
+    cols = ["budget", "agent", "other", "probability", "ci_low", "ci_high", "n_tasks"]
+    rows = []
+    for label, vals in snapshots(scores).items():
+        for agent, other in pairs:
+            if label == "final":
+                both = [(a, b) for _, a, b in side_by_side(scores, agent, other).values()]
+            else:
+                mine, theirs = task_scores(vals, agent), task_scores(vals, other)
+                both = [(mine[t], theirs[t]) for t in sorted(set(mine) & set(theirs))]
+            if not both:
+                continue
+            p, lo, hi = stats.probability_of_improvement_ci([a for a, _ in both], [b for _, b in both])
+            rows.append({"budget": label, "agent": agent, "other": other, "probability": p, "ci_low": lo,
+                         "ci_high": hi, "n_tasks": len(both)})
+    return pd.DataFrame(rows, columns=cols)
+
+
+def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[str]:
+    """The section's markdown: one table of aggregates per budget, then the probabilities of improvement."""
+    out = ["## Aggregates across tasks", "",
+           "On return / 1000, by rliable's definitions: the mean and the median across tasks are of the per-task "
+           "mean scores, IQM and the optimality gap pool every run of every task. 95% percentile CIs from a "
+           f"stratified bootstrap ({reps:,} resamples, seeds resampled within each task). With 5 seeds a task "
+           "they cover less often than 95%: resampling 5 seeds scales each task's variance by (5 − 1)/5 and "
+           "takes no account of the spread being estimated from 5; at 5 tasks × 5 seeds the mean's interval "
+           "covered about 0.89 and the median's 0.86 in simulation (`tests/test_stats.py`). Optimality gap: "
+           "mean of max(0, 1 − score), lower is better. A budget row appears only where every task of that "
+           "agent reached the budget.", ""]
+    metrics = list(stats.AGGREGATES)
+    for label, g in agg.groupby("budget", sort=False):
+        rows = []
+        for agent, a in g.groupby("agent", sort=False):
+            by = a.set_index("metric")
+            rows.append([md_text(agent),
+                         *(f"{by.at[m, 'value']:.3f} [{by.at[m, 'ci_low']:.3f}, {by.at[m, 'ci_high']:.3f}]"
+                           for m in metrics), int(a["n_tasks"].iloc[0]), int(a["n_runs"].iloc[0])])
+        title = "At the final evaluation" if label == "final" else f"At {label} steps"
+        out += [f"### {title}", "",
+                md_table(["agent", *metrics, "tasks", "runs"], rows), ""]
+    if len(poi):
+        pairs, budgets = len(poi[["agent", "other"]].drop_duplicates()), poi["budget"].nunique()
+        out += ["### Probability of improvement", "",
+                "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½; at "
+                "`final`, each task at the furthest step both reached); "
+                f"above 0.5 favours A. 95% CIs from {POI_INTERVAL} The table makes {len(poi)} "
+                f"comparison{'s' if len(poi) != 1 else ''} ({pairs} pair{'s' if pairs != 1 else ''}, "
+                f"{budgets} budget{'s' if budgets != 1 else ''}; a pair appears at a budget only where both "
+                "reached it): an interval that leaves out 0.5 somewhere among them is less telling than one alone.",
+                "",
+                md_table(["budget", "A", "B", "P(A > B)", "95% CI", "tasks"],
+                         [[r.budget, md_text(r.agent), md_text(r.other), f"{r.probability:.3f}",
+                           f"[{r.ci_low:.3f}, {r.ci_high:.3f}]", r.n_tasks] for r in poi.itertuples()]), ""]
+    return out
+
+
+def section(ctx: Context) -> list[str]:
+    if ctx.final.empty:
+        return []
+    agg = aggregate_table(ctx.final, ctx.seed, ctx.reps)
+    poi = improvement_table(ctx.final, ctx.pairs)
+    ctx.tables |= {"aggregates": agg, "probability_of_improvement": poi}
+    return lines(agg, poi, ctx.reps)

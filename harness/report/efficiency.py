@@ -1,0 +1,48 @@
+"""The Sample efficiency section: the IQM of return / 1000 across tasks and seeds against steps."""
+
+import pandas as pd
+from matplotlib.figure import Figure
+
+from harness import stats
+from harness.report.builtin import ordered
+from harness.report.context import Context
+from harness.report.markdown import image
+from harness.report.scores import rng_for
+from harness.report.style import Style, agent_entries, finish_axis, legend, one_axes
+
+
+def iqm_curve(scores: pd.DataFrame, agent: str, seed: int, reps: int) -> pd.DataFrame:
+    """IQM over tasks and seeds of return / 1000 at each step every one of the agent's tasks was evaluated at."""
+    d = scores[scores["agent"] == agent]
+    steps = set.intersection(*(set(g["step"]) for _, g in d.groupby("task")))
+    rows = []
+    for step in sorted(steps):
+        at = d[d["step"] == step]
+        arrays = [g["return"].to_numpy() / 1000.0 for _, g in at.groupby("task")]
+        point, lo, hi = stats.stratified_ci(arrays, stats.aggregate_iqm, rng_for(seed, f"iqm/{agent}/{step}"), reps)
+        rows.append({"step": step, "iqm": point, "lo": lo, "hi": hi})
+    return pd.DataFrame(rows)
+
+
+def sample_efficiency_figure(scores: pd.DataFrame, seed: int, reps: int, style: Style) -> Figure:
+    """IQM across tasks against steps: how fast each agent gets good, not only where it ends."""
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    ax = fig.subplots()
+    agents = ordered(scores["agent"].unique())
+    for agent in agents:
+        c = iqm_curve(scores, agent, seed, reps)
+        ax.plot(c["step"], c["iqm"], color=style.color(agent), lw=1.8)
+        ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.2, lw=0)
+    finish_axis(ax, "IQM across tasks and seeds (95% stratified bootstrap CI)", "IQM of return / 1000")
+    ax.set_xlabel("environment steps")
+    legend(one_axes(fig, ax), [agent_entries(agents, style)])
+    return fig
+
+
+def section(ctx: Context) -> list[str]:
+    if ctx.evals.empty:
+        return []
+    efficiency = ctx.figure(sample_efficiency_figure(ctx.scores, ctx.seed, ctx.reps, ctx.style), "sample_efficiency")
+    return ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",
+            "IQM of return / 1000 at each step where all of an agent's tasks were evaluated; band: 95% "
+            f"percentile interval of a stratified bootstrap ({ctx.reps:,} resamples), as in the aggregates.", ""]
