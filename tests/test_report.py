@@ -179,6 +179,14 @@ def test_aggregates_match_hand_computed_values(made):
     assert 0.5 < final["ci_low"] < 0.95
 
 
+def test_value_episodes_are_scored_as_evaluation_episodes_are():
+    """values.parquet's extra episodes: each seed's mean at each evaluation, by the same function."""
+    values = pd.DataFrame({"agent": "sac", "task": "t", "seed": [1, 1, 0, 0], "step": 10, "episode": [0, 1, 0, 1],
+                           "q_initial": [1.0, 3.0, 5.0, 7.0], "soft_return": [0.0, 2.0, 4.0, 8.0]})
+    scored = seed_scores(values, ("q_initial", "soft_return"))
+    assert scored[["seed", "q_initial", "soft_return"]].values.tolist() == [[0, 6.0, 6.0], [1, 2.0, 1.0]]
+
+
 def test_aggregates_are_deterministic_under_a_seed(suite):
     scores = seed_scores(store.load(suite, "evals"))
     a, b = aggregate_table(scores, 5, 200), aggregate_table(scores, 5, 200)

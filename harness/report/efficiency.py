@@ -7,7 +7,7 @@ from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import image
-from harness.report.scores import rng_for
+from harness.report.scores import rng_for, task_scores
 from harness.report.style import Style, agent_entries, finish_axis, legend, one_axes
 
 
@@ -18,7 +18,7 @@ def iqm_curve(scores: pd.DataFrame, agent: str, seed: int, reps: int) -> pd.Data
     rows = []
     for step in sorted(steps):
         at = d[d["step"] == step]
-        arrays = [g["return"].to_numpy() / 1000.0 for _, g in at.groupby("task")]
+        arrays = list(task_scores(at, agent).values())
         point, lo, hi = stats.stratified_ci(arrays, stats.aggregate_iqm, rng_for(seed, f"iqm/{agent}/{step}"), reps)
         rows.append({"step": step, "iqm": point, "lo": lo, "hi": hi})
     return pd.DataFrame(rows)

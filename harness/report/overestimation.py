@@ -11,7 +11,7 @@ from harness.report.bands import band_name, bandless_note, curve, one_seed
 from harness.report.builtin import ordered, soft_value
 from harness.report.context import Context
 from harness.report.markdown import image, md_text
-from harness.report.scores import RUN_KEYS
+from harness.report.scores import seed_scores
 from harness.report.style import Style, agent_entries, figure_text, finish_axis, legend, panels
 
 
@@ -43,7 +43,7 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
     TD3 paper's Figure 1): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
     stochastic policy (values.parquet), a plain critic's Q(s0, pi(s0)) against the discounted return
     of the deterministic policy (evals.parquet). Soft and plain values are on separate rows."""
-    soft = values.groupby(RUN_KEYS + ["step"], as_index=False)[["q_initial", "soft_return"]].mean()
+    soft = seed_scores(values, ("q_initial", "soft_return"))
     plain = scores[~scores["agent"].isin(soft_agents)]
     rows = [(d, target, label) for d, target, label in (
         (soft, "soft_return", "soft value from $s_0$"), (plain, "discounted_return", "discounted return from $s_0$"))

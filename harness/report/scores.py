@@ -1,7 +1,8 @@
 """Seeds' scores and where they are read: at each cell's final evaluation, at a budget, where two
 agents both stood.
 
-A seed's score at a step is the mean of its evaluation episodes there. Budgets are read at the
+A seed's score at a step is the mean of its evaluation episodes there (`seed_scores`), and across
+tasks it is taken as return / 1000 (`normalized`). Budgets are read at the
 last evaluation at or before the budget, from seeds whose runs got that far; "final" is each
 (agent, task)'s furthest evaluation.
 """
@@ -14,6 +15,8 @@ import pandas as pd
 BUDGETS = {"100k": 100_000, "500k": 500_000, "1M": 1_000_000}
 RUN_KEYS = ["agent", "task", "seed"]
 CELL_KEYS = ["agent", "task"]
+SCORED = ("return", "discounted_return", "q_initial")  # what evals.parquet measures per episode
+MAX_RETURN = 1000.0  # DMC returns lie in [0, 1000]
 
 
 def rng_for(seed: int, purpose: str) -> np.random.Generator:
@@ -21,17 +24,23 @@ def rng_for(seed: int, purpose: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(purpose.encode())])
 
 
-def seed_scores(evals: pd.DataFrame) -> pd.DataFrame:
-    """Per (agent, task, seed, step): the mean over evaluation episodes of return, discounted return, Q(s0)."""
-    cols = ["return", "discounted_return", "q_initial"]
-    out = evals.groupby(RUN_KEYS + ["step"], as_index=False)[cols].mean()
+def seed_scores(episodes: pd.DataFrame, columns: tuple[str, ...] = SCORED) -> pd.DataFrame:
+    """Per (agent, task, seed, step): the mean of `columns` over the episodes one evaluation played
+    (evals.parquet's; values.parquet's extra episodes likewise, with their own columns)."""
+    out = episodes.groupby(RUN_KEYS + ["step"], as_index=False)[list(columns)].mean()
     return out.sort_values(RUN_KEYS + ["step"]).reset_index(drop=True)
 
 
+def normalized(returns: np.ndarray) -> np.ndarray:
+    """Returns as the aggregates and the performance profile take them, return / MAX_RETURN: tasks
+    whose returns span the same range are averaged on one scale."""
+    return returns / MAX_RETURN
+
+
 def task_scores(values: pd.DataFrame, agent: str) -> dict[str, np.ndarray]:
-    """One agent's run scores per task, normalized to return / 1000."""
+    """One agent's run scores per task, `normalized`, in the order of the tasks' names."""
     d = values[values["agent"] == agent]
-    return {t: g["return"].to_numpy() / 1000.0 for t, g in d.groupby("task")}
+    return {t: normalized(g["return"].to_numpy()) for t, g in d.groupby("task")}
 
 
 def done_only(scores: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
