@@ -8,19 +8,20 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from agents import AGENTS, AgentSpec
 from conftest import cli_main
 from harness import reference, report, runstate, stats, store
 from harness.report import aggregates
 from harness.report.aggregates import aggregate_table, improvement_table
 from harness.report.bands import bandless, bandless_note, curve
-from harness.report.builtin import COLORS, ordered
+from harness.report.builtin import ordered
 from harness.report.curves import learning_curves_figure, published_entries
 from harness.report.merge import read_runs
 from harness.report.overestimation import soft_critics
 from harness.report.pairs import pairs_table
 from harness.report.protocol import run_protocol, shared_protocol
 from harness.report.scores import at_budget, seed_scores
-from harness.report.style import FIXED_YLIM, TINY_SPAN, YLIMS, Style, palette, return_label, save
+from harness.report.style import EXTRA_COLORS, FIXED_YLIM, TINY_SPAN, YLIMS, Style, palette, return_label, save
 from harness.report.temperature import temperature_figure
 
 SUITE = "synth"
@@ -396,7 +397,17 @@ def test_published_sources_are_keyed_in_their_agents_colours():
 def test_agents_of_one_report_never_share_a_colour():
     agents = ["sac", "sac.precision-bf16", "sac.precision-fp32", "td3"]
     colors = palette(agents)
-    assert len(set(colors.values())) == len(agents) and colors["sac"] == COLORS["sac"]
+    assert len(set(colors.values())) == len(agents) and colors["sac"] == AGENTS["sac"].color
+
+
+def test_a_built_in_agent_takes_its_place_and_colour_from_its_spec(monkeypatch):
+    """Any agent from elsewhere follows the built-in ones, by name, in a spare colour."""
+    monkeypatch.setitem(AGENTS, "sac-new", AgentSpec(AGENTS["sac"].cls, AGENTS["sac"].params, "a new one", "tab:brown"))
+    names = ["my_pkg:Agent", "sac-new", "td3", "sac"]
+    assert ordered(names) == ["sac", "td3", "sac-new", "my_pkg:Agent"]
+    colors = palette(names)
+    assert colors["sac-new"] == "tab:brown" and colors["sac"] == AGENTS["sac"].color
+    assert colors["my_pkg:Agent"] == EXTRA_COLORS[0]
 
 
 def test_two_arms_of_one_agent_take_far_apart_hues():
@@ -416,7 +427,7 @@ def test_a_sweep_is_coloured_in_the_order_of_its_values():
     # plasma runs dark to light: each larger value a brighter colour
     brightness = [sum(to_rgb(colors[a])) for a in sorted(members, key=members.get)]
     assert brightness == sorted(brightness) and len(set(brightness)) == 3
-    assert colors["sac"] == COLORS["sac"] and colors["td3"] == COLORS["td3"]
+    assert colors["sac"] == AGENTS["sac"].color and colors["td3"] == AGENTS["td3"].color
     assert len(set(colors.values())) == 5
     # A sweep of one value (a suite may name one) takes the colormap's first colour.
     one = palette(["sac", "sac-fixed.alpha-0.05"], {("sac-fixed", "alpha"): {"sac-fixed.alpha-0.05": 0.05}})

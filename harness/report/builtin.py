@@ -1,21 +1,31 @@
-"""The agents as a report knows them: ours first, in a fixed order, each in a colour of its own.
+"""The agents as a report knows them: the built-in ones (`agents.AGENTS`) first, in the order it
+lists them, each in the colour its spec names; any other agent after them.
 
-Only the built-in agents are known this way; a results folder cannot choose code to import
-(docs/results.md), so any other agent is ordered by name and takes a spare colour (`style`).
+Only the built-in agents are read: a results folder cannot choose code to import
+(docs/results.md), so an agent from elsewhere is ordered by name and takes a spare colour (`style`).
 """
 
 import re
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
-AGENT_ORDER = ("sac", "sac-fixed", "td3", "ddpg")
-COLORS = {"sac": "tab:blue", "sac-fixed": "tab:purple", "td3": "tab:orange", "ddpg": "tab:green"}
+if TYPE_CHECKING:
+    from agents import AgentSpec
+
+
+def builtin() -> dict[str, "AgentSpec"]:
+    """`agents.AGENTS`, imported when first asked for: it brings torch, which importing the report
+    (as `harness seeds` does) need not."""
+    from agents import AGENTS
+
+    return AGENTS
 
 
 def ordered(agents: Iterable[str]) -> list[str]:
     """Ours first, in a fixed order; then the rest with the numbers in their names compared as
     numbers, so a sweep's members come in the order of their values (alpha-3e-05, alpha-3, alpha-10)."""
-    names = set(agents)
-    return [a for a in AGENT_ORDER if a in names] + sorted(names - set(AGENT_ORDER), key=natural)
+    names, ours = set(agents), list(builtin())
+    return [a for a in ours if a in names] + sorted(names - set(ours), key=natural)
 
 
 def natural(name: str) -> list:
@@ -24,9 +34,13 @@ def natural(name: str) -> list:
     return [float(p) if i % 2 else p for i, p in enumerate(parts)]
 
 
+def colors() -> dict[str, str]:
+    """Each built-in agent's colour, the same in every report."""
+    return {name: spec.color for name, spec in builtin().items()}
+
+
 def soft_value(base: str) -> bool | None:
     """Whether a built-in agent's critic learns a soft value; None for any other agent, whose code
     the report does not import."""
-    from agents import AGENTS  # brings torch: here, not for every import of the report
-
-    return AGENTS[base].cls.soft_value if base in AGENTS else None
+    specs = builtin()
+    return specs[base].cls.soft_value if base in specs else None

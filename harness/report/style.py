@@ -16,7 +16,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter
 
 from harness import reference
-from harness.report.builtin import COLORS, ordered
+from harness.report.builtin import colors, ordered
 
 # Neighbours far apart in hue: two arms of one agent take the first two and sit side by side.
 EXTRA_COLORS = ("tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown", "tab:gray")
@@ -47,7 +47,7 @@ def palette(agents: Iterable[str], sweeps: dict[tuple[str, ...], dict[str, float
     (`merge.sweeps`, keyed by base first) a sequential colormap in the order of their settings, so
     that a curve's colour reads as its setting; any other agents (variants, arms) the spare colours
     in order, so that no two agents of one report share a colour while there are spares left."""
-    colors = {}
+    swept = {}
     settings: dict[str, dict[str, set[tuple[str, float]]]] = {}  # base -> member -> its (key, value)s
     for (base, key, *_), members in (sweeps or {}).items():
         for agent, value in members.items():
@@ -58,10 +58,11 @@ def palette(agents: Iterable[str], sweeps: dict[tuple[str, ...], dict[str, float
         in_order = sorted(members, key=lambda a: sorted(members[a]))
         for k, agent in enumerate(in_order):
             low, high = SWEEP_RANGE
-            colors[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / max(len(in_order) - 1, 1)))
-    names = [a for a in ordered(agents) if a not in colors]
+            swept[agent] = to_hex(colormaps[SWEEP_COLORMAP](low + (high - low) * k / max(len(in_order) - 1, 1)))
+    names = [a for a in ordered(agents) if a not in swept]
+    ours = colors()
     spares = iter(EXTRA_COLORS * (1 + len(names) // len(EXTRA_COLORS)))
-    return {**{a: COLORS[a] if a in COLORS else next(spares) for a in names}, **colors}
+    return {**{a: ours[a] if a in ours else next(spares) for a in names}, **swept}
 
 
 @dataclass
