@@ -190,8 +190,8 @@ CONFIG_TYPES = {"suite": str, "agent": str, "base_agent": str, "overrides": dict
                 "git_commit": str, "device": str, "versions": dict}
 START_TYPES = {"step": int, "time": str, "git_commit": str, "machine": dict, "torch_threads": int}
 MACHINE_TYPES = {"host": str, "cpu": str, "cores": int}
-PROTOCOL_TYPES = {"eval_episodes": int, "eval_every": int, "eval_action": str, "random_streams": str, "steps": str,
-                  "time_limit": str, "value_episodes": str}
+PROTOCOL_TYPES = {"eval_episodes": int, "eval_every": int, "eval_action": str, "eval_policy": str,
+                  "random_streams": str, "steps": str, "time_limit": str, "value_episodes": str}
 
 
 def whole(value: object) -> bool:

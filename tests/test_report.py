@@ -19,7 +19,7 @@ from harness.report.curves import learning_curves_figure, published_entries
 from harness.report.merge import read_runs
 from harness.report.overestimation import soft_critics
 from harness.report.pairs import pairs_table
-from harness.report.protocol import run_protocol, shared_protocol
+from harness.report.protocol import protocol_text, run_protocol, shared_protocol
 from harness.report.scores import at_budget, seed_scores
 from harness.report.style import EXTRA_COLORS, FIXED_YLIM, TINY_SPAN, YLIMS, Style, palette, return_label, save
 from harness.report.temperature import temperature_figure
@@ -304,6 +304,18 @@ def test_the_same_runs_published_twice_count_once():
 def test_a_runs_protocol_names_its_return_axis():
     assert return_label(OURS) == f"return, {EPISODES} deterministic episodes"
     assert return_label(run_protocol({})) == "evaluation return"  # nothing on record, nothing claimed
+
+
+def test_the_evaluation_policy_is_read_from_its_field_and_from_an_older_files_prose():
+    both = {"eval_policy": "stochastic", "eval_action": "deterministic (tanh of the mean for SAC)"}
+    assert run_protocol({"protocol": both})["policy"] == "stochastic"  # the field, not the prose
+    assert OURS["policy"] == "deterministic"  # PROTOCOL has eval_action alone, as files written before the field
+    assert run_protocol({"protocol": {"eval_action": "the mode"}})["policy"] == "unknown"
+    assert store.config_problem({"config": {}, "protocol": {"eval_policy": 1}}) == "protocol.eval_policy must be str, got 1"
+    # A foreign folder's policy is text to show, never markup or mathtext.
+    odd = {**OURS, "policy": "<b>$x$</b>"}
+    assert "of the \\<b\\>\\$x\\$\\</b\\> policy" in protocol_text(odd)
+    assert return_label(odd) == f"return, {EPISODES} <b>\\$x\\$</b> episodes"
 
 
 def test_protocol_differences_name_what_a_published_row_measured_otherwise():

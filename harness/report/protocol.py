@@ -14,9 +14,17 @@ def run_protocol(meta: dict) -> dict[str, str]:
     episodes = protocol.get("eval_episodes", cfg.get("eval_episodes"))
     repeat = cfg.get("action_repeat")
     return {"measure": "evaluation", "episodes": str(episodes) if episodes else reference.UNKNOWN,
-            "policy": "deterministic" if str(protocol.get("eval_action", "")).startswith("deterministic")
-            else reference.UNKNOWN,
+            "policy": eval_policy(protocol),
             "action_repeat": str(repeat) if repeat else reference.UNKNOWN, "step_unit": "environment"}
+
+
+def eval_policy(protocol: dict) -> str:
+    """The evaluation policy a config.json's protocol records in its field `eval_policy`; a file
+    written before that field says it only in `eval_action`'s prose, which starts with it
+    ("deterministic (tanh of the mean for SAC, ...)"); "unknown" where neither does."""
+    if protocol.get("eval_policy"):
+        return protocol["eval_policy"]
+    return "deterministic" if str(protocol.get("eval_action", "")).startswith("deterministic") else reference.UNKNOWN
 
 
 def shared_protocol(runs: pd.DataFrame) -> dict[str, str]:
@@ -32,7 +40,7 @@ def protocol_text(protocol: dict[str, str]) -> str:
     per seed, action repeat 1, environment steps'."""
     unknown = reference.UNKNOWN
     episodes = "an unrecorded number of" if protocol["episodes"] == unknown else md_text(protocol["episodes"])
-    policy = "" if protocol["policy"] == unknown else f" of the {protocol['policy']} policy"
+    policy = "" if protocol["policy"] == unknown else f" of the {md_text(protocol['policy'])} policy"
     repeat = "action repeat not recorded" if protocol["action_repeat"] == unknown else \
         f"action repeat {md_text(protocol['action_repeat'])}"
     return f"{protocol['measure']} over {episodes} episodes{policy} per seed, {repeat}, {protocol['step_unit']} steps"

@@ -129,7 +129,7 @@ def return_label(protocol: dict[str, str]) -> str:
     episodes, policy = protocol["episodes"], protocol["policy"]
     if episodes == reference.UNKNOWN:
         return "evaluation return"
-    return f"return, {figure_text(episodes)} {'' if policy == reference.UNKNOWN else policy + ' '}episodes"
+    return f"return, {figure_text(episodes)} {'' if policy == reference.UNKNOWN else figure_text(policy) + ' '}episodes"
 
 
 def return_axis(ax: Axes, style: Style, title: str, lo: float, hi: float) -> None:
