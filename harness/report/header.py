@@ -11,5 +11,5 @@ def section(ctx: Context) -> list[str]:
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     sources = ", ".join(md_text(d, code=True) for d in ctx.directories)
     return [f"# Report: {' + '.join(md_text(d.resolve().name) for d in ctx.directories)}", "",
-            f"Made from {sources} on {now}. Returns: {protocol_text(ctx.style.protocol)} (from the runs' `config.json`); "
-            "a seed's score at a step is the mean over its evaluation episodes there.", ""]
+            f"Made from {sources} on {now}. Returns: {protocol_text(ctx.style.protocol)} (from the runs' "
+            "`config.json`); a seed's score at a step is the mean over its evaluation episodes there.", ""]

@@ -92,7 +92,8 @@ def published_for_arms(refs: pd.DataFrame, renamed: Arms) -> pd.DataFrame:
     return pd.concat([refs[~refs["agent"].isin(list(renamed))], *extra], ignore_index=True)
 
 
-def merge(directories: list[Path], agents: list[str] | None = None) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], Arms]:
+def merge(directories: list[Path],
+          agents: list[str] | None = None) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], Arms]:
     """Runs and their rows (evals, train, values) from several results folders, as one, and the agents
     renamed into arms (`arms`) because their runs differ in configuration between folders. The same
     run with the same configuration in two folders is kept once, the first folder's copy. `agents`,
