@@ -22,7 +22,7 @@ def builtin() -> dict[str, "AgentSpec"]:
 
 
 def ordered(agents: Iterable[str]) -> list[str]:
-    """Ours first, in a fixed order; then the rest with the numbers in their names compared as
+    """Ours first, in the order `agents.AGENTS` lists them; then the rest with the numbers in their names compared as
     numbers, so a sweep's members come in the order of their values (alpha-3e-05, alpha-3, alpha-10)."""
     names, ours = set(agents), list(builtin())
     return [a for a in ours if a in names] + sorted(names - set(ours), key=natural)

@@ -1,10 +1,10 @@
 """Seeds' scores and where they are read: at each cell's final evaluation, at a budget, where two
 agents both stood.
 
-A seed's score at a step is the mean of its evaluation episodes there (`seed_scores`), and across
-tasks it is taken as return / 1000 (`normalized`). Budgets are read at the
-last evaluation at or before the budget, from seeds whose runs got that far; "final" is each
-(agent, task)'s furthest evaluation.
+A seed's score at a step is the mean of its evaluation episodes there (`seed_scores`); across
+tasks it is taken as return / 1000 (`normalized`). Budgets are read at the last evaluation at or
+before the budget, from seeds whose runs got that far; "final" is each (agent, task)'s furthest
+evaluation.
 """
 
 import zlib
@@ -32,8 +32,8 @@ def seed_scores(episodes: pd.DataFrame, columns: tuple[str, ...] = SCORED) -> pd
 
 
 def normalized(returns: np.ndarray) -> np.ndarray:
-    """Returns as the aggregates and the performance profile take them, return / MAX_RETURN: tasks
-    whose returns span the same range are averaged on one scale."""
+    """Returns as scores in [0, 1], return / MAX_RETURN, as everything across tasks takes them (the
+    aggregates, the sample efficiency curve, the performance profile)."""
     return returns / MAX_RETURN
 
 
