@@ -48,7 +48,7 @@ def ours(task: str, seeds: int, steps: int, precision: str, root: Path) -> dict:
 
     group.agent.update = timed_update  # timed from here: the loop itself keeps no timings
     group.train_loop(lambda: False)
-    timed = [row for row in group.train[0] if row["step"] > INIT]
+    timed = [row for row in group.files.rows["train"][0] if row["step"] > INIT]
     per_seed = float(np.mean([row["steps_per_s"] for row in timed]))
     loop_seconds = sum(row["length"] / row["steps_per_s"] for row in timed)
     updates = steps * cfg["updates_per_step"]

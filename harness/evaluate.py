@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from agents import AgentSpec
-from harness import loop, policy, precision, seeding, store
+from harness import policy, precision, scoring, seeding, store
 from harness.env import Env
 from harness.errors import UserError, unknown
 
@@ -49,10 +49,10 @@ def evaluate_run(run: Path, episodes: int | None, scored: dict, code: dict[str, 
     cfg = meta["config"]
     n = cfg["eval_episodes"] if episodes is None else episodes
     env = Env(meta["task"], seeding.env_random(meta["seed"], "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
-    for _ in range(loop.evaluations_before(cfg, step) * cfg["eval_episodes"]):
+    for _ in range(scoring.evaluations_before(cfg, step) * cfg["eval_episodes"]):
         env.reset()
     cast = precision.autocast({"precision": cfg.get("precision", "fp32")}, agent.device)  # fp32 before the key
-    result = loop.evaluate(agent, [env], n, cfg["gamma"], cast)[0]
+    result = scoring.evaluate(agent, [env], n, cfg["gamma"], cast)[0]
     # The initial states are the run's only where it drew them from the streams this harness draws.
     same_streams = str(meta.get("protocol", {}).get("random_streams", "")).startswith(f"{seeding.SCHEME}:")
     critic = policy.critic_saved(run, step)

@@ -7,6 +7,7 @@ recordings, evaluations and later inspection.
 """
 
 import warnings
+from collections.abc import Collection
 from pathlib import Path
 
 import torch
@@ -16,10 +17,19 @@ from agents.protocol import Agent
 from harness import checkpoint, config, policyfile, seeding, store
 from harness.env import Env
 from harness.errors import UserError
+from harness.group import GroupSpec
 
 
 def save(path: Path, agent: Agent, lane: int) -> None:
     checkpoint.write_file(path, agent.policy_state(lane))
+
+
+def save_group(spec: GroupSpec, agent: Agent, step: int, failed: Collection[int]) -> None:
+    """Each seed's policy at `step` into its run folder, but a failed seed's (`failed`: its lanes),
+    whose weights need not be finite."""
+    for k, seed in enumerate(spec.seeds):
+        if k not in failed:
+            save(store.policy_path(spec.run_dir(seed), step), agent, k)
 
 
 def agent_of(run: Path, name: str, code: dict[str, AgentSpec]) -> AgentSpec:

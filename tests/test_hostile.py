@@ -27,7 +27,8 @@ import torch
 
 from conftest import ROOT, cli_main, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite
-from harness.loop import CHECKPOINT_FORMAT, GroupSpec, train_group
+from harness.groupstate import CHECKPOINT_FORMAT
+from harness.loop import GroupSpec, train_group
 
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,

@@ -431,7 +431,7 @@ def test_bf16_q_values_and_policy_outputs_are_fp32():
 
 
 def test_soft_return_counts_rewards_from_0_and_entropy_bonuses_from_1():
-    from harness.loop import soft_return
+    from harness.scoring import soft_return
 
     rewards, log_probs, alpha, gamma = np.array([1.0, 2.0, 3.0]), np.array([-0.5, -1.0, -2.0]), 0.1, 0.9
     by_hand = 1.0 + 0.9 * (2.0 - 0.1 * -1.0) + 0.81 * (3.0 - 0.1 * -2.0)  # a0's log-prob does not count

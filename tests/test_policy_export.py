@@ -16,7 +16,7 @@ from safetensors import safe_open
 from safetensors.torch import save
 
 from conftest import cli_main
-from harness import checkpoint, loop, policyfile, store, suite
+from harness import checkpoint, policyfile, scoring, store, suite
 from harness.loop import GroupSpec, train_group
 
 TASK = "cartpole-swingup"
@@ -146,7 +146,7 @@ def test_evaluate_passes_over_exactly_the_evaluations_a_run_made(tmp_path, monke
     cfg = suite.load("smoke").config("ddpg", TASK, tiny)
     train_group(GroupSpec("smoke", "ddpg", TASK, [0], cfg, root), lambda p: None)
     own = pd.read_parquet(run_of(root / "smoke", "ddpg", 0) / "evals.parquet")
-    assert sorted(own["step"].unique()) == [0, 300, 400] and loop.evaluations_before(cfg, 400) == 2
+    assert sorted(own["step"].unique()) == [0, 300, 400] and scoring.evaluations_before(cfg, 400) == 2
     assert cli_main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "dest")) == 0
     assert cli_main(monkeypatch, "evaluate", str(tmp_path / "dest")) == 0
     rows = pd.read_parquet(tmp_path / "dest" / "evaluate.parquet")

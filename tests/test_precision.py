@@ -55,7 +55,7 @@ def test_planning_stores_and_hashes_the_concrete_precision(tmp_path, monkeypatch
     assert s.config("sac", "cartpole-swingup", SMALL)["precision"] == "auto"
     [group] = plan(s, [0], ["sac"], ["cartpole-swingup"], SMALL, tmp_path, False, False, "cpu").groups
     assert group.config == s.config("sac", "cartpole-swingup", {**SMALL, "precision": expected})
-    RunGroup(group, lambda p: None).write_configs()
+    RunGroup(group, lambda p: None).files.write_configs(0)
     meta = json.loads((group.run_dir(0) / "config.json").read_text())
     assert meta["config"]["precision"] == expected
     assert meta["config_hash"] == config.config_hash(group.config)  # as if the suite had said `expected`
@@ -65,7 +65,7 @@ def test_a_run_stored_in_fp32_is_refused_where_auto_is_bf16_and_resumed_with_fp3
     s = suite.load("smoke")
     [group] = plan(s, [0], ["sac"], ["cartpole-swingup"], {**SMALL, "precision": "fp32"}, tmp_path, False, False,
                    "cpu").groups
-    RunGroup(group, lambda p: None).write_configs()
+    RunGroup(group, lambda p: None).files.write_configs(0)
     runstate.finish(group.run_dir(0), SMALL["steps"], None)
 
     monkeypatch.setattr(precision, "native_bf16", lambda device: True)

@@ -354,6 +354,7 @@ def test_a_replay_array_of_python_objects_is_refused(tmp_path):
 
 
 def test_an_older_checkpoint_format_is_a_clear_error(tmp_path):
+    from harness import groupstate
     from harness.errors import UserError
     from harness.loop import RunGroup
 
@@ -361,4 +362,4 @@ def test_an_older_checkpoint_format_is_a_clear_error(tmp_path):
     group = RunGroup(GroupSpec("smoke", "sac", "cartpole-swingup", [0], cfg, tmp_path), lambda p: None)
     checkpoint.save(group.spec.checkpoint_path, {"config_hash": group.hash, "step": 100}, {})
     with pytest.raises(UserError, match="older harness .checkpoint format 1"):
-        group.load_checkpoint()
+        groupstate.load(group)

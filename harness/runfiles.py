@@ -1,0 +1,68 @@
+"""A group's files in each seed's run folder: config.json, the rows of evals.parquet, train.parquet
+and values.parquet, and status.json (through runstate's transitions)."""
+
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from harness import runstate, seeding, store
+from harness.group import GroupSpec
+
+
+class RunFiles:
+    """Every seed's rows, `rows[kind][lane]` for kind evals, train and values, which the loop adds
+    to and a checkpoint keeps, and the files they are written to."""
+
+    def __init__(self, spec: GroupSpec, config_hash: str, obs_dim: int, act_dim: int, value_protocol: str) -> None:
+        self.spec, self.hash = spec, config_hash
+        self.obs_dim, self.act_dim, self.value_protocol = obs_dim, act_dim, value_protocol
+        self.schemas = dict(store.SCHEMAS)
+        self.rows: dict[str, list[list[dict]]] = {kind: [[] for _ in spec.seeds] for kind in self.schemas}
+
+    def write_configs(self, step: int) -> None:
+        """config.json per seed, (re)started at `step`; `starts` keeps every (re)start's step, commit
+        and machine, so a run that was resumed elsewhere or on newer code says so."""
+        spec, cfg = self.spec, self.spec.config
+        start = {"step": step, "time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                 "git_commit": store.git_commit(), "machine": store.machine(),
+                 "torch_threads": torch.get_num_threads()}
+        for seed in spec.seeds:
+            path = spec.run_dir(seed) / "config.json"
+            starts = (store.read_config(path.parent) or {}).get("starts", []) if step else []
+            store.write_json(path, {
+                "suite": spec.suite, "agent": spec.agent, "base_agent": spec.base or spec.agent,
+                "overrides": spec.overrides, "task": spec.task, "seed": seed,
+                "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
+                # What a report needs of the agent and the task, so that it needs neither's code.
+                "soft_critic": bool(spec.agent_spec.cls.soft_value), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
+                "protocol": {
+                    "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],
+                    "eval_action": "deterministic (tanh of the mean for SAC, no noise for TD3/DDPG)",
+                    "random_streams": f"{seeding.SCHEME}: SeedSequence(seed, spawn_key=(purpose,)) for purposes "
+                                      f"{', '.join(seeding.PURPOSES)}",
+                    "steps": "environment control steps",
+                    "time_limit": "truncation, bootstrapped",
+                    "value_episodes": self.value_protocol,
+                },
+                "starts": [*starts, start],
+            })
+
+    def persist(self, step: int, failed: dict[int, dict],
+                transition: Callable[[Path, int, float | None], None]) -> None:
+        """Write every seed's parquet files, then its status at `step` by `transition` (runstate's
+        `progress`, `stop` or `finish`); a failed seed (`failed`: lane -> step and reason) keeps its failure."""
+        for k, seed in enumerate(self.spec.seeds):
+            run = self.spec.run_dir(seed)
+            for kind, schema in self.schemas.items():
+                store.write_rows(run / f"{kind}.parquet", self.rows[kind][k], schema)
+            evals = self.rows["evals"][k]
+            last = [r["return"] for r in evals if r["step"] == evals[-1]["step"]] if evals else []
+            last_eval = float(np.mean(last)) if last else None
+            if k in failed:
+                runstate.fail(run, failed[k]["step"], failed[k]["reason"], last_eval)
+            else:
+                transition(run, step, last_eval)
