@@ -35,6 +35,7 @@ class DDPG(ActorCriticLanes):
         self.critic_opt = adam(self.critic.parameters(), cfg["lr"])
 
     soft_value = False  # the critic's value is the plain discounted return of the deterministic policy
+    train_metrics = ("critic_loss", "actor_loss", "q")
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:

@@ -15,6 +15,8 @@ class Agent(Protocol):
     # True where the critic learns a soft value (future entropy bonuses included): the agent is
     # then also a `SoftCritic`, and the loop measures the soft return that critic predicts.
     soft_value: ClassVar[bool]
+    # The names of `update`'s metrics that train.parquet keeps, as means over each training episode.
+    train_metrics: ClassVar[tuple[str, ...]]
     device: torch.device  # where observations go before `act`
 
     def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
@@ -74,8 +76,14 @@ def _methods(protocol: type) -> list[str]:
 
 
 def missing(cls: type) -> list[str]:
-    """What `cls` lacks of the interface (its methods, and `soft_value`; a soft critic's two more)."""
+    """What `cls` lacks of the interface (its methods, `soft_value` and `train_metrics`; a soft
+    critic's two more)."""
     soft = getattr(cls, "soft_value", None)
     wanted = _methods(Agent) + (_methods(SoftCritic) if soft is True else [])
     lacks = [name for name in wanted if not callable(getattr(cls, name, None))]
-    return lacks + ([] if isinstance(soft, bool) else ["soft_value (True or False)"])
+    if not isinstance(soft, bool):
+        lacks.append("soft_value (True or False)")
+    metrics = getattr(cls, "train_metrics", None)
+    if not isinstance(metrics, tuple) or not all(isinstance(name, str) for name in metrics):
+        lacks.append("train_metrics (a tuple of metric names)")
+    return lacks

@@ -86,6 +86,7 @@ class SAC(ActorCriticLanes):
     # The critic learns a *soft* value (future entropy bonuses included) of the stochastic policy:
     # what it is compared with is that policy's soft return (`sample_with_log_prob`, `temperature`).
     soft_value = True
+    train_metrics = ("critic_loss", "actor_loss", "alpha", "entropy", "q")
 
     @torch.no_grad()
     def sample_with_log_prob(self, obs: torch.Tensor, generators: list[torch.Generator]

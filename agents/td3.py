@@ -40,6 +40,7 @@ class TD3(ActorCriticLanes):
         self.updates = torch.zeros((), dtype=torch.int64)
 
     soft_value = False  # the critic's value is the plain discounted return of the deterministic policy
+    train_metrics = ("critic_loss", "actor_loss", "q")
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:

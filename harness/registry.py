@@ -18,6 +18,7 @@ import importlib.metadata
 from agents import AGENTS, AgentSpec
 from agents.params import Param
 from agents.protocol import missing
+from harness import store
 from harness.errors import UserError, unknown
 
 ENTRY_POINTS = "harness.agents"
@@ -80,5 +81,9 @@ def outside(name: str, cls: object) -> AgentSpec:
         raise UserError(f"agent {name!r}: PARAMS must be a dict of agents.params.Param by key; {GUIDE}")
     if "gamma" not in params:
         raise UserError(f"agent {name!r}: PARAMS must hold gamma, the discount evaluations use; {GUIDE}")
+    own = [column for column, _ in store.TRAIN_HEAD + store.TRAIN_TAIL if column in cls.train_metrics]
+    if own:
+        raise UserError(f"agent {name!r}: train_metrics names {', '.join(own)}, which train.parquet keeps of every "
+                        f"episode itself; give the metric another name; {GUIDE}")
     description = (cls.__doc__ or "").strip().split("\n")[0] or name
     return AgentSpec(cls, params, description)

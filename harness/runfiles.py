@@ -19,7 +19,8 @@ class RunFiles:
     def __init__(self, spec: GroupSpec, config_hash: str, obs_dim: int, act_dim: int, value_protocol: str) -> None:
         self.spec, self.hash = spec, config_hash
         self.obs_dim, self.act_dim, self.value_protocol = obs_dim, act_dim, value_protocol
-        self.schemas = dict(store.SCHEMAS)
+        self.schemas = {"evals": store.EVAL_SCHEMA, "train": store.train_schema(spec.agent_spec.cls.train_metrics),
+                        "values": store.VALUE_SCHEMA}
         self.rows: dict[str, list[list[dict]]] = {kind: [[] for _ in spec.seeds] for kind in self.schemas}
 
     def write_configs(self, step: int) -> None:

@@ -57,19 +57,32 @@ VALUE_SCHEMA = pa.schema(KEYS + [
     ("alpha", pa.float64()),
     ("wall_time_s", pa.float64()),
 ])
-TRAIN_SCHEMA = pa.schema(KEYS + [
+# A training episode's row: the harness's own columns around the episode means of an agent's metrics
+# (what its `update` returns, of the names its `train_metrics` declares).
+TRAIN_HEAD = KEYS + [
     ("step", pa.int64()),
     ("episode", pa.int64()),
     ("return", pa.float64()),
     ("length", pa.int64()),
-    ("critic_loss", pa.float64()),
-    ("actor_loss", pa.float64()),
-    ("alpha", pa.float64()),
-    ("entropy", pa.float64()),
-    ("q", pa.float64()),
+]
+TRAIN_TAIL = [
     ("steps_per_s", pa.float64()),
     ("wall_time_s", pa.float64()),
-])
+]
+# The metric columns of every train.parquet, empty where its agent logs no such metric, so that one
+# schema (TRAIN_SCHEMA) reads the training rows of every run: the built-in agents' metrics, which
+# the committed results' train.parquet files hold and reports read (alpha, entropy).
+COMMON_METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "q")
+
+
+def train_schema(metrics: tuple[str, ...]) -> pa.Schema:
+    """train.parquet's columns for an agent that logs `metrics`: between the harness's own columns,
+    COMMON_METRICS and then the agent's other metrics, each a float."""
+    names = dict.fromkeys(COMMON_METRICS + metrics)
+    return pa.schema(TRAIN_HEAD + [(name, pa.float64()) for name in names] + TRAIN_TAIL)
+
+
+TRAIN_SCHEMA = train_schema(())  # reads every run's train.parquet (an agent's other metrics left out)
 # `harness evaluate`: episodes of saved policies played again, after training.
 POLICY_EVAL_SCHEMA = pa.schema(KEYS + [
     ("step", pa.int64()),                 # the step the policy was saved at

@@ -1,0 +1,66 @@
+"""What the training loop writes of an agent from what the agent declares, never from its name:
+train.parquet's metric columns from its `train_metrics`."""
+
+import sys
+
+import pandas as pd
+import pytest
+
+from agents import AGENTS
+from conftest import cli_main
+from harness import store, suite
+from harness.loop import GroupSpec, train_group
+
+TASK = "cartpole-swingup"
+TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
+        "batch_size": 16, "hidden": 16, "record": False, "value_episodes": 0, "precision": "fp32"}
+
+TWICE_Q = '''from agents import sac
+
+
+class TwiceQ(sac.SAC):
+    """SAC that also logs twice its Q"""
+
+    PARAMS = sac.PARAMS
+    train_metrics = ("critic_loss", "actor_loss", "alpha", "entropy", "q", "twice_q")
+
+    def update(self, batch):
+        metrics = super().update(batch)
+        return {**metrics, "twice_q": 2 * metrics["q"]}
+'''
+
+
+def test_train_parquet_keeps_every_metric_the_agent_declares(tmp_path, monkeypatch):
+    (tmp_path / "twice_q.py").write_text(TWICE_Q)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    s = suite.load("smoke")
+    agent = s.adopt("twice_q:TwiceQ")
+    spec = GroupSpec("smoke", agent, TASK, [0], s.config(agent, TASK, TINY), tmp_path / "results", base=s.base(agent))
+    assert train_group(spec, lambda p: None)
+    path = spec.run_dir(0) / "train.parquet"
+    learned = pd.read_parquet(path).dropna(subset=["q"])
+    assert len(learned) == 3 and (learned["twice_q"] == 2 * learned["q"]).all()
+    assert list(store.read_rows(path, store.TRAIN_SCHEMA).columns) == store.TRAIN_SCHEMA.names  # as reports read it
+
+
+@pytest.mark.parametrize("name", AGENTS)
+def test_every_built_in_agent_writes_the_train_schema_that_reads_every_run(name):
+    # One schema reads every run's training rows, the committed ones among them; an agent that logs
+    # fewer metrics (td3, ddpg: no alpha, no entropy) leaves those columns empty.
+    assert store.train_schema(AGENTS[name].cls.train_metrics) == store.TRAIN_SCHEMA
+
+
+@pytest.mark.parametrize("metrics, said", [
+    ('("q", "return")', "train_metrics names return, which train.parquet keeps of every episode itself"),
+    ('["q"]', "lacks train_metrics (a tuple of metric names) of the agent interface"),
+    ("None", "lacks train_metrics (a tuple of metric names) of the agent interface"),
+])
+def test_train_metrics_that_cannot_be_columns_of_their_own_are_one_line(tmp_path, monkeypatch, capsys, metrics, said):
+    (tmp_path / "odd_metrics.py").write_text(f"from agents import sac\n\n\nclass Odd(sac.SAC):\n"
+                                             f"    PARAMS = sac.PARAMS\n    train_metrics = {metrics}\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "odd_metrics", raising=False)  # a module of each case's own
+    assert cli_main(monkeypatch, "list", "--params", "odd_metrics:Odd") == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error: agent 'odd_metrics:Odd'") and err.count("\n") == 1, err
+    assert said in err, err
