@@ -36,6 +36,7 @@ class DDPG(ActorCriticLanes):
 
     soft_value = False  # the critic's value is the plain discounted return of the deterministic policy
     train_metrics = ("critic_loss", "actor_loss", "q")
+    eval_action = "the actor's output, without exploration noise"
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, explore: bool) -> torch.Tensor:

@@ -17,6 +17,9 @@ class Agent(Protocol):
     soft_value: ClassVar[bool]
     # The names of `update`'s metrics that train.parquet keeps, as means over each training episode.
     train_metrics: ClassVar[tuple[str, ...]]
+    # The action evaluations score, `act(obs, explore=False)`, in words: config.json's protocol says
+    # "deterministic: " and these ("tanh of the mean").
+    eval_action: ClassVar[str]
     device: torch.device  # where observations go before `act`
 
     def __init__(self, init: list[torch.Generator], noise: list[torch.Generator], obs_dim: int, act_dim: int,
@@ -76,8 +79,8 @@ def _methods(protocol: type) -> list[str]:
 
 
 def missing(cls: type) -> list[str]:
-    """What `cls` lacks of the interface (its methods, `soft_value` and `train_metrics`; a soft
-    critic's two more)."""
+    """What `cls` lacks of the interface (its methods, `soft_value`, `train_metrics` and `eval_action`;
+    a soft critic's two more)."""
     soft = getattr(cls, "soft_value", None)
     wanted = _methods(Agent) + (_methods(SoftCritic) if soft is True else [])
     lacks = [name for name in wanted if not callable(getattr(cls, name, None))]
@@ -86,4 +89,6 @@ def missing(cls: type) -> list[str]:
     metrics = getattr(cls, "train_metrics", None)
     if not isinstance(metrics, tuple) or not all(isinstance(name, str) for name in metrics):
         lacks.append("train_metrics (a tuple of metric names)")
+    if not isinstance(getattr(cls, "eval_action", None), str):
+        lacks.append("eval_action (its deterministic action in words)")
     return lacks

@@ -87,6 +87,7 @@ class SAC(ActorCriticLanes):
     # what it is compared with is that policy's soft return (`sample_with_log_prob`, `temperature`).
     soft_value = True
     train_metrics = ("critic_loss", "actor_loss", "alpha", "entropy", "q")
+    eval_action = "tanh of the mean"
 
     @torch.no_grad()
     def sample_with_log_prob(self, obs: torch.Tensor, generators: list[torch.Generator]

@@ -42,7 +42,7 @@ class RunFiles:
                 "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
                 "protocol": {
                     "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],
-                    "eval_action": "deterministic (tanh of the mean for SAC, no noise for TD3/DDPG)",
+                    "eval_action": f"deterministic: {spec.agent_spec.cls.eval_action}",
                     "random_streams": f"{seeding.SCHEME}: SeedSequence(seed, spawn_key=(purpose,)) for purposes "
                                       f"{', '.join(seeding.PURPOSES)}",
                     "steps": "environment control steps",

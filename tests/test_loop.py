@@ -1,5 +1,6 @@
 """What the training loop writes of an agent from what the agent declares, never from its name:
-train.parquet's metric columns from its `train_metrics`."""
+train.parquet's metric columns from its `train_metrics`, config.json's evaluation action from its
+`eval_action`."""
 
 import sys
 
@@ -8,8 +9,8 @@ import pytest
 
 from agents import AGENTS
 from conftest import cli_main
-from harness import store, suite
-from harness.loop import GroupSpec, train_group
+from harness import report, store, suite
+from harness.loop import GroupSpec, RunGroup, train_group
 
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
@@ -64,3 +65,24 @@ def test_train_metrics_that_cannot_be_columns_of_their_own_are_one_line(tmp_path
     err = capsys.readouterr().err
     assert err.startswith("harness: error: agent 'odd_metrics:Odd'") and err.count("\n") == 1, err
     assert said in err, err
+
+
+@pytest.mark.parametrize("name, words", [("sac", "tanh of the mean"), ("sac-fixed", "tanh of the mean"),
+                                         ("td3", "the actor's output, without exploration noise"),
+                                         ("ddpg", "the actor's output, without exploration noise")])
+def test_config_json_says_the_deterministic_action_in_the_agents_own_words(tmp_path, name, words):
+    spec = GroupSpec("smoke", name, TASK, [0], suite.load("smoke").config(name, TASK, TINY), tmp_path)
+    RunGroup(spec, lambda p: None).files.write_configs(0)
+    meta = store.read_config(spec.run_dir(0))
+    assert meta["protocol"]["eval_action"] == f"deterministic: {words}"
+    assert report.run_protocol(meta)["policy"] == "deterministic"
+
+
+def test_an_agent_that_does_not_say_its_deterministic_action_is_one_line(tmp_path, monkeypatch, capsys):
+    (tmp_path / "unsaid.py").write_text("from agents import sac\n\n\nclass Unsaid(sac.SAC):\n"
+                                        "    PARAMS = sac.PARAMS\n    eval_action = None\n")
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, "list", "--params", "unsaid:Unsaid") == 2
+    err = capsys.readouterr().err
+    assert err == ("harness: error: agent 'unsaid:Unsaid' lacks eval_action (its deterministic action in words) "
+                   "of the agent interface; see docs/agents.md\n"), err
