@@ -175,8 +175,8 @@ def _read(path: Path) -> tuple[dict, dict[str, NpyFile]] | None:
         with untrusted.open_plain(path / "state.pt") as f:
             state = torch.load(f, weights_only=True)
         arrays = {f.removesuffix(".npy"): NpyFile(path / f) for f in digests if f.endswith(".npy")}
-    except (pickle.UnpicklingError, ValueError) as e:
-        warnings.warn(f"checkpoint {path} holds more than weights and plain data; refusing it: {e}", stacklevel=3)
+    except (pickle.UnpicklingError, ValueError, EOFError, RuntimeError) as e:  # torch's for a torn or foreign file
+        warnings.warn(f"checkpoint {path} is not weights and plain data; refusing it ({first_line(e)})", stacklevel=3)
         return None
     return state, arrays
 
@@ -225,6 +225,11 @@ def read_file(path: Path) -> dict | None:
         return None
     try:
         return torch.load(io.BytesIO(payload), weights_only=True)
-    except pickle.UnpicklingError as e:
-        warnings.warn(f"{path} holds more than weights and plain data; refusing it: {e}", stacklevel=2)
+    except (pickle.UnpicklingError, EOFError, RuntimeError) as e:  # torch's for a torn or foreign payload
+        warnings.warn(f"{path} is not weights and plain data; refusing it ({first_line(e)})", stacklevel=2)
         return None
+
+
+def first_line(e: BaseException) -> str:
+    """torch's refusal, without the page of advice that follows its first line."""
+    return next((line.strip() for line in str(e).splitlines() if line.strip()), type(e).__name__)

@@ -569,7 +569,8 @@ def bench(
 
 
 def one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"harness: warning: {message}", file=sys.stderr)
+    """A warning on one line, also one from a library whose text runs over several (torch's)."""
+    print(f"harness: warning: {' '.join(str(message).split())}", file=sys.stderr)
 
 
 def main() -> None:

@@ -74,7 +74,19 @@ def load(run: Path, step: int | None = None, device: str = "cpu",
         agent.load_policy_state(state)
     except (KeyError, TypeError, RuntimeError) as e:
         raise UserError(f"{path} does not fit {where}: {e}".splitlines()[0]) from None
+    if not all(torch.isfinite(t).all() for t in tensors(state)):
+        # No policy the harness saves holds one: a seed whose weights stop being finite fails first.
+        raise UserError(f"{path} holds weights that are not finite; no run of the harness saves such a policy")
     return agent, step
+
+
+def tensors(state: object) -> list[torch.Tensor]:
+    """The floating-point tensors anywhere in a policy's state (nested dicts and lists)."""
+    if isinstance(state, torch.Tensor):
+        return [state] if state.is_floating_point() else []
+    if isinstance(state, dict):
+        state = list(state.values())
+    return [t for item in state for t in tensors(item)] if isinstance(state, (list, tuple)) else []
 
 
 def critic_saved(run: Path, step: int) -> bool:

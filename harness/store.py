@@ -473,9 +473,18 @@ def export_done(root: Path, dest: Path, done: Callable[[Path], bool],
                 warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
                 left.append(run)
                 continue
+            names = RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file())
+            # What a report would refuse to read is not copied either: a sparse file of a terabyte
+            # takes no room where it is, and all of it in a copy.
+            large = [name for name in names if (run / name).stat().st_size > untrusted.DATA_LIMIT]
+            if large:
+                warnings.warn(f"{run / large[0]} is {(run / large[0]).stat().st_size:,} bytes, more than the "
+                              f"{untrusted.DATA_LIMIT:,} read from a results file; left out", stacklevel=2)
+                left.append(run)
+                continue
             target = stage / run.relative_to(root)
             target.mkdir(parents=True)
-            for name in RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file()):
+            for name in names:
                 shutil.copyfile(run / name, target / name)
             add(run, target)
             copied.append(Path(dest) / run.relative_to(root))

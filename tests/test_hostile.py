@@ -25,7 +25,7 @@ import pytest
 import torch
 
 from conftest import ROOT, STUCK, cli_main, ctrl_c_when_stuck, harness_cmd
-from harness import checkpoint, lock, runstate, store, suite
+from harness import checkpoint, lock, runstate, store, suite, untrusted
 from harness.groupstate import CHECKPOINT_FORMAT
 from harness.loop import GroupSpec, train_group
 
@@ -1073,6 +1073,39 @@ def test_report_refuses_a_negative_seed_and_an_out_that_is_a_file(trained, tmp_p
     assert cli_main(monkeypatch, *report_args(trained, tmp_path / "afile")) == 2
     one_line_error(capsys, "afile is a file")
     assert (tmp_path / "afile").read_text() == "keep me" and not (tmp_path / "r").exists()
+
+
+def test_export_leaves_out_a_run_whose_file_is_larger_than_a_report_reads(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    os.truncate(store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet", untrusted.DATA_LIMIT + 1)  # sparse
+    dest = tmp_path / "export"
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
+    assert f"more than the {untrusted.DATA_LIMIT:,} read from a results file; left out" in capsys.readouterr().err
+    assert not dest.exists()
+
+
+def not_finite(state):
+    if isinstance(state, torch.Tensor):
+        return torch.full_like(state, float("nan")) if state.is_floating_point() else state
+    if isinstance(state, dict):
+        return {k: not_finite(v) for k, v in state.items()}
+    return [not_finite(v) for v in state] if isinstance(state, list) else state
+
+
+@pytest.mark.parametrize("command", ["record", "evaluate"])
+def test_a_policy_that_passes_its_checksum_but_is_not_weights_is_one_line(trained, tmp_path, monkeypatch, capsys,
+                                                                        command):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "policy" / "step_400.pt"
+    args = {"record": ["record", str(root / "smoke"), "--agent", "sac", "--task", TASK, "--out", str(tmp_path / "r.rrd")],
+            "evaluate": ["evaluate", str(root / "smoke"), "--out", str(tmp_path / "e.parquet")]}[command]
+    checkpoint.write_file(path, not_finite(checkpoint.read_file(path)))
+    assert cli_main(monkeypatch, *args) == 2
+    one_line_error(capsys, "holds weights that are not finite")
+    path.write_bytes(hashlib.sha256(b"").hexdigest().encode())  # an empty payload, its checksum right
+    assert cli_main(monkeypatch, *args) == 2  # torch's EOFError, which the command line took for a Ctrl-C
+    err = capsys.readouterr().err
+    assert "is not weights and plain data; refusing it" in err and "is unreadable" in err and err.count("\n") == 2, err
 
 
 def test_record_passes_over_policy_files_the_harness_did_not_name(trained, tmp_path, monkeypatch, capsys):
