@@ -57,6 +57,24 @@ def tiny_run(tmp_path_factory) -> tuple[Path, str]:
     return out, printed.getvalue()
 
 
+# An outside agent whose weights stop being finite: its seeds must fail, the others carry on.
+POISONED = '''import torch
+
+from agents import sac
+
+
+class Poisoned(sac.SAC):
+    """SAC whose actor's weights turn NaN at its first update"""
+
+    PARAMS = sac.PARAMS
+
+    def update(self, batch):
+        with torch.no_grad():
+            self.actor.net[0].weight.fill_(float("nan"))
+        return super().update(batch)
+'''
+
+
 # An outside agent whose `update` stops returning at its 150th call: the first Ctrl-C must still stop it.
 STUCK = '''import threading
 

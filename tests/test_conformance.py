@@ -6,14 +6,11 @@ import sys
 import pytest
 
 from agents import AGENTS
-from conftest import cli_main
+from conftest import POISONED, cli_main
 from harness import conformance, registry
 
 # Outside agents, each SAC but for the one rule it breaks.
-BROKEN = '''import torch
-
-from agents import sac
-
+BROKEN = POISONED + '''
 
 class GlobalNoise(sac.SAC):
     """SAC whose exploration draws from torch's global generator, not from its seeds' own"""
@@ -41,17 +38,6 @@ class FlatQ(sac.SAC):
 
     def q_value(self, obs, act):
         return super().q_value(obs, act).unsqueeze(-1)
-
-
-class Poisoned(sac.SAC):
-    """SAC whose actor's weights turn NaN at its first update"""
-
-    PARAMS = sac.PARAMS
-
-    def update(self, batch):
-        with torch.no_grad():
-            self.actor.net[0].weight.fill_(float("nan"))
-        return super().update(batch)
 '''
 
 

@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from conftest import ROOT, STUCK, cli_main, ctrl_c_when_stuck, harness_cmd
+from conftest import POISONED, ROOT, STUCK, cli_main, ctrl_c_when_stuck, harness_cmd
 from harness import checkpoint, lock, runstate, store, suite, untrusted
 from harness.groupstate import CHECKPOINT_FORMAT
 from harness.loop import GroupSpec, train_group
@@ -505,23 +505,6 @@ def test_an_outside_agent_that_fails_to_import_is_one_line(tmp_path, monkeypatch
     assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", name, "--out", str(tmp_path / "out")) == 2
     one_line_error(capsys, f"agent {name!r}: {said}")
     assert not (tmp_path / "out").exists()
-
-
-POISONED = '''import torch
-
-from agents import sac
-
-
-class Poisoned(sac.SAC):
-    """SAC whose actor's weights turn NaN at its first update"""
-
-    PARAMS = sac.PARAMS
-
-    def update(self, batch):
-        with torch.no_grad():
-            self.actor.net[0].weight.fill_(float("nan"))
-        return super().update(batch)
-'''
 
 
 def test_run_exits_1_and_names_the_runs_when_every_seed_diverged(tmp_path, monkeypatch, capsys):
