@@ -1,5 +1,6 @@
 """`harness report` on a small synthetic results folder whose numbers are known in advance."""
 
+import json
 import statistics
 import warnings
 from pathlib import Path
@@ -340,12 +341,12 @@ FIVE = {"cartpole-swingup": 800.0, "cheetah-run": 300.0, "humanoid-walk": 2.0, "
         "walker-run": 400.0}  # the top of each task's rising returns
 
 
-def rising(tops: dict[str, float]) -> pd.DataFrame:
-    """sac's and td3's scores, two seeds each, rising from 0 to each task's top (seed 1 a tenth higher) by 100k."""
+def rising(tops: dict[str, float], seeds: int = 2) -> pd.DataFrame:
+    """sac's and td3's scores, rising from 0 to each task's top (each seed a tenth higher than the last) by 100k."""
     steps = (0, 50_000, 100_000)
     return pd.DataFrame([{"agent": agent, "task": task, "seed": seed, "step": step,
                           "return": top * step / steps[-1] * (1 + seed / 10)}
-                         for agent in ("sac", "td3") for task, top in tops.items() for seed in (0, 1)
+                         for agent in ("sac", "td3") for task, top in tops.items() for seed in range(seeds)
                          for step in steps])
 
 
@@ -550,15 +551,19 @@ def test_a_temperature_axis_with_few_powers_of_ten_is_labelled_between_them():
     assert ax.get_yscale() == "log" and len(shown) >= 3, shown
 
 
-def test_a_curve_one_seed_reached_is_named_where_its_band_has_no_width():
-    scores = rising({"cheetah-run": 300.0, "walker-run": 400.0})
-    lone = (scores["agent"] == "td3") & (scores["task"] == "walker-run") & (scores["seed"] == 1)
-    scores = scores[~(lone & (scores["step"] == 100_000))]  # td3's seed 1 on walker-run stopped at 50k
+def test_a_curve_fewer_than_3_seeds_reached_is_named_and_drawn_seed_by_seed():
+    scores = rising({"cheetah-run": 300.0, "walker-run": 400.0}, seeds=3)
+    short = (scores["agent"] == "td3") & (scores["task"] == "walker-run") & (scores["seed"] == 2)
+    scores = scores[~(short & (scores["step"] == 100_000))]  # td3's seed 2 on walker-run stopped at 50k
     assert bandless(scores, "std") == bandless(scores, "ci") == ["td3 on walker-run"]
-    assert bandless(scores, "minmax") == bandless(rising(FIVE), "std") == []
+    assert bandless(scores, "minmax") == bandless(rising(FIVE, seeds=3), "std") == []
+    assert bandless(rising(FIVE), "ci") == [f"{a} on {t}" for a in ("sac", "td3") for t in sorted(FIVE)]
     fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False)
-    assert "no band where one seed alone was evaluated (td3 on walker-run)" in fig._suptitle.get_text()
-    assert bandless_note(["a", "b", "c", "d"]) == "; no band where one seed alone was evaluated (4 curves)"
+    assert ("no band where fewer than 3 seeds were evaluated: each seed's line instead (td3 on walker-run)"
+            in " ".join(fig._suptitle.get_text().split()))
+    walker = next(ax for ax in fig.axes if ax.get_title() == "walker-run")
+    assert len(walker.lines) == 2 + 3  # each agent's mean, and td3's three seeds
+    assert bandless_note(["a", "b", "c", "d"]) == "; no band where fewer than 3 seeds were evaluated (4 curves)"
     steps = np.arange(1_000, 30_001, 1_000)
     train = pd.DataFrame({"agent": "sac", "task": "cartpole-swingup", "seed": 0, "step": steps,
                           "alpha": np.geomspace(0.08, 0.006, len(steps)), "entropy": -1.0})
@@ -575,3 +580,175 @@ def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
                                                                      ("final", "ddpg"))])
     text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200))
     assert "The table makes 3 comparisons (2 pairs, 2 budgets; a pair appears at a budget only where both" in text
+
+
+def band_bottoms(ax) -> list[float]:
+    return [float(p.vertices[:, 1].min()) for c in ax.collections for p in c.get_paths() if len(p.vertices)]
+
+
+def test_with_two_seeds_a_curve_has_no_band_and_the_title_spans_the_returns_not_a_band():
+    # Two seeds a tenth apart: their t interval would reach far below 0, and past the seeds themselves.
+    scores = rising({"humanoid-walk": 2.0})
+    fig = learning_curves_figure(scores, reference.load()[:0], Style(palette(["sac", "td3"]), "ci", "task", OURS),
+                                 per_seed=False)
+    ax = next(ax for ax in fig.axes if ax.lines)
+    assert min(band_bottoms(ax)) >= 0.0
+    assert len(ax.lines) == 2 + 2 * 2  # each agent's mean and its two seeds
+    assert f"span only 0.0–{2.0 * 1.1:.1f} of 0–1000" in ax.get_title()
+
+
+def test_a_band_is_cut_at_the_score_range():
+    # Three seeds at 0, 0 and 30: their t interval's lower end is below 0, where no return lies.
+    scores = pd.DataFrame([{"agent": "sac", "task": "cheetah-run", "seed": s, "step": step, "return": r * step}
+                           for s, r in enumerate((0.0, 0.0, 30.0)) for step in (0, 1)])
+    fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False)
+    assert curve(scores, "return", "ci")["lo"].min() < 0
+    assert min(band_bottoms(next(ax for ax in fig.axes if ax.lines))) == 0.0
+
+
+def test_each_source_keeps_its_marker_whatever_else_a_report_shows():
+    from harness.report.style import SOURCE_MARKERS
+
+    refs = reference.load()
+    assert set(refs["label"]) <= set(SOURCE_MARKERS)
+    assert len(set(SOURCE_MARKERS.values())) == len(SOURCE_MARKERS)
+    st = Style(palette(ordered(refs["agent"].unique())), "ci", "task", OURS)
+    markers = {}
+    for shown in (sorted(refs["label"].unique()), ["SimBa repo", "TD-MPC2 repo"], ["SimbaV2 repo", "SimBa repo"]):
+        for (handle, _), label in zip(published_entries(refs[refs["label"].isin(shown)], shown, st), shown):
+            markers.setdefault(label, set()).add(handle[0].get_marker())
+    assert all(len(m) == 1 for m in markers.values()), markers
+
+
+def test_a_published_number_two_arms_share_is_drawn_once_in_a_neutral_colour():
+    from harness.report.merge import published_for_arms
+    from harness.report.style import PUBLISHED_COLOR
+
+    arms = ["sac.precision-bf16", "sac.precision-fp32"]
+    refs = published_for_arms(reference.load(), {"sac": (["precision"], arms)})
+    scores = rising({"walker-run": 400.0}, seeds=3).replace({"agent": {"sac": arms[0], "td3": arms[1]}})
+    fig = learning_curves_figure(scores, refs, Style(palette(arms), "ci", "task", OURS), per_seed=False)
+    side = next(ax for ax in fig.axes if ax.get_title() == "published")
+    published = reference.load()
+    expected = published[(published["agent"] == "sac") & (published["task"] == "walker-run")
+                         & (published["env_steps"] <= 100_000)]
+    markers = [line for line in side.lines if line.get_marker() not in ("None", "", None, "_")]
+    assert len(markers) == len(expected)
+    assert {line.get_color() for line in markers} == {PUBLISHED_COLOR}
+
+
+def test_a_figure_names_an_arm_by_the_settings_that_set_it_apart():
+    from harness.report.labels import labels
+
+    def run(agent: str, base: str, overrides: dict) -> dict:
+        return {"agent": agent, "base_agent": base, "overrides": json.dumps(overrides)}
+
+    runs = pd.DataFrame([
+        run("sac.precision-bf16.seeding-seedsequence-1", "sac", {"precision": "bf16", "seeding": "seedsequence-1",
+                                                                 "batch_size": 256}),
+        run("sac.precision-fp32.seeding-unset", "sac", {"precision": "fp32", "seeding": None, "batch_size": 256}),
+        run("sac-fixed.alpha-0.001", "sac-fixed", {"alpha": 0.001, "tau": 0.005}),
+        run("sac-fixed.alpha-0.01", "sac-fixed", {"alpha": 0.01, "tau": 0.005}),
+        run("td3-small", "td3", {"hidden": 16}),
+        run("ddpg", "ddpg", {}),
+    ])
+    assert labels(runs) == {"sac.precision-bf16.seeding-seedsequence-1": "sac (precision=bf16, seeding=seedsequence-1)",
+                            "sac.precision-fp32.seeding-unset": "sac (precision=fp32, seeding=unset)",
+                            "sac-fixed.alpha-0.001": "sac-fixed (alpha=0.001)",
+                            "sac-fixed.alpha-0.01": "sac-fixed (alpha=0.01)",
+                            "td3-small": "td3 (hidden=16)", "ddpg": "ddpg"}
+    arms = ["sac.precision-bf16.seeding-seedsequence-1", "sac.precision-fp32.seeding-unset"]
+    scores = rising({"walker-run": 400.0}, seeds=3).replace({"agent": {"sac": arms[0], "td3": arms[1]}})
+    fig = learning_curves_figure(scores, reference.load()[:0],
+                                 Style(palette(arms), "ci", "task", OURS, labels(runs)), per_seed=False)
+    shown = [t.get_text() for legend in fig.legends for t in legend.get_texts()]
+    assert "sac (precision=bf16, seeding=seedsequence-1)" in shown and not set(arms) & set(shown)
+
+
+def test_neighbouring_settings_of_a_sweep_take_colours_far_apart():
+    from matplotlib.colors import to_rgb
+
+    def lab(color: str) -> np.ndarray:  # CIE L*a*b* of an sRGB colour, D65 white
+        c = np.array(to_rgb(color))
+        c = np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
+        xyz = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]]) @ c
+        f = np.cbrt(xyz / np.array([0.95047, 1.0, 1.08883]))
+        return np.array([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
+
+    values = (0.001, 0.003, 0.01, 0.03, 0.1, 0.3)
+    members = {f"sac-fixed.alpha-{v:g}": v for v in values}
+    colors = palette(["sac", *members], {("sac-fixed", "alpha", ""): members})
+    shades = [lab(colors[a]) for a in members]
+    # plasma's first two of six were 17.6 apart (ΔE*76), purples a reader could not tell apart
+    assert min(np.linalg.norm(a - b) for a, b in zip(shades, shades[1:])) > 25
+    assert min(np.linalg.norm(lab(colors["sac"]) - s) for s in shades) > 25
+
+
+def test_a_key_below_the_panels_reads_down_each_column_in_order():
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    from harness.report.style import legend, one_axes
+
+    fig = Figure(figsize=(6.4, 4.8))
+    names = [f"agent {k}" for k in range(7)]
+    legend(one_axes(fig, fig.subplots()), [[(Line2D([], []), n) for n in names], [(Line2D([], []), "style")]])
+    (key,) = fig.legends
+    ncols = key._ncols
+    assert ncols > 1
+    texts = [t.get_text() for t in key.get_texts()]
+    rows = len(texts) // ncols  # matplotlib fills a key down its columns
+    columns = [[t for t in texts[c * rows:(c + 1) * rows] if t.strip()] for c in range(ncols)]
+    # first the agents, down the first column and on down the next; then the style's row, at the left
+    height = -(-len(names) // ncols)
+    assert columns == [names[c * height:(c + 1) * height] + (["style"] if c == 0 else []) for c in range(ncols)]
+
+
+def test_the_profile_ends_past_the_best_run_and_a_crowd_keeps_only_the_baselines_band():
+    from matplotlib.colors import to_hex
+
+    from harness.report.profile import profile_figure
+
+    agents = ["sac", "td3", "ddpg", "sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1"]
+    values = pd.DataFrame([{"agent": a, "task": t, "seed": s, "step": 1, "return": 100.0 * (k + 1) * (1 + s / 10)}
+                           for k, a in enumerate(agents) for t in ("cheetah-run", "walker-run") for s in range(3)])
+    best = values["return"].max() / 1000
+    st = Style(palette(agents), "ci", "task", OURS)
+    fig = profile_figure(values, 0, 50, st)
+    ax = fig.axes[0]
+    assert best < ax.get_xlim()[1] <= best + 0.1
+    (band,) = ax.collections
+    assert to_hex(band.get_facecolor()[0][:3]) == to_hex(st.color("sac"))
+    widths = {to_hex(line.get_color()): line.get_linewidth() for line in ax.lines}
+    assert widths[to_hex(st.color("sac"))] == max(widths.values()) > min(widths.values())
+    few = profile_figure(values[values["agent"].isin(agents[:3])], 0, 50, st)
+    assert len(few.axes[0].collections) == 3
+
+
+def test_the_overestimation_figure_draws_the_baseline_heavy_and_alone_with_its_band():
+    from harness.report.overestimation import overestimation_figure
+
+    agents = ["sac", "sac-fixed.alpha-0.001", "sac-fixed.alpha-0.01", "sac-fixed.alpha-0.1", "sac-fixed.alpha-0.3"]
+    values = pd.DataFrame([{"agent": a, "task": "walker-run", "seed": s, "step": step, "episode": 0,
+                            "q_initial": k + s + step, "soft_return": k - s + step}
+                           for k, a in enumerate(agents) for s in range(3) for step in (0, 10, 20)])
+    scores = values.rename(columns={"q_initial": "return"})[["agent", "task", "seed", "step", "return"]]
+    st = Style(palette(agents), "ci", "task", OURS)
+    fig = overestimation_figure(scores, values, set(agents), st)
+    ax = next(ax for ax in fig.axes if ax.lines)
+    heavy = [line for line in ax.lines if line.get_color() == st.color("sac")]
+    assert len(heavy) == 2 and all(line.get_linewidth() > 2 * other.get_linewidth()
+                                   for line in heavy for other in ax.lines if other not in heavy)
+    assert len(ax.collections) == 2  # sac's bands around its Q and around its return, no other agent's
+    assert "band of sac alone" in fig._suptitle.get_text()
+
+
+def test_the_pairs_caption_says_how_many_intervals_chance_alone_leaves_off_0():
+    from harness.report.pairs import lines
+
+    row = {"task": "walker-run", "agent": "a", "other": "b", "step": 100, "n_agent": 5, "n_other": 5,
+           **dict.fromkeys(["iqm_agent", "iqm_agent_low", "iqm_agent_high", "iqm_other", "iqm_other_low",
+                            "iqm_other_high", "mean_diff", "diff_low", "diff_high", "probability", "p_low",
+                            "p_high"], 0.5)}
+    text = "\n".join(lines(pd.DataFrame([row] * 5)))
+    assert "about 0.25 of its A − B intervals would still leave out 0 by chance alone" in text

@@ -10,6 +10,9 @@ BANDS = {
     "minmax": "min to max across seeds",
     "none": "no band",
 }
+# Fewer seeds than this give a std or a t interval no band: from two seeds a t interval is
+# ±6.4 times their half-difference, and either is a guess at a spread that two points cannot show.
+MIN_BAND_SEEDS = 3
 
 
 def band_name(band: str) -> str:
@@ -20,17 +23,18 @@ def curve(g: pd.DataFrame, column: str, band: str) -> pd.DataFrame:
     """Mean across seeds per step, with the report's band around it (`BANDS`).
 
     'ci' is a Student-t interval, mean ± t(0.975, n-1)·s/√n: with 5 seeds a percentile bootstrap of
-    the mean undercovers (it cannot be wider than the seeds' own spread allows), t does not."""
+    the mean undercovers (it cannot be wider than the seeds' own spread allows), t does not. Where
+    fewer than MIN_BAND_SEEDS seeds were evaluated, 'std' and 'ci' have no width (`few_seeds`)."""
     rows = []
     for step, s in g.groupby("step"):
         x = s[column].dropna().to_numpy()
         if len(x) == 0:
             continue
         m = float(np.mean(x))
-        if band == "std" and len(x) > 1:
+        if band == "std" and len(x) >= MIN_BAND_SEEDS:
             sd = float(np.std(x, ddof=1))
             lo, hi = m - sd, m + sd
-        elif band == "ci" and len(x) > 1:
+        elif band == "ci" and len(x) >= MIN_BAND_SEEDS:
             half = float(scipy.stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / np.sqrt(len(x)))
             lo, hi = m - half, m + half
         elif band == "minmax":
@@ -44,21 +48,23 @@ def curve(g: pd.DataFrame, column: str, band: str) -> pd.DataFrame:
     return out if rows else out.astype(float)
 
 
-def one_seed(c: pd.DataFrame, band: str) -> bool:
-    """Whether a `curve` has a step one seed alone reached: there a 'std' or 'ci' band has no width,
-    and its figure must say so rather than look certain."""
-    return band in ("std", "ci") and bool((c["n"] < 2).any())
+def few_seeds(c: pd.DataFrame, band: str) -> bool:
+    """Whether a `curve` has a step fewer than MIN_BAND_SEEDS seeds reached: there a 'std' or 'ci'
+    band has no width, and its figure must say so rather than look certain."""
+    return band in ("std", "ci") and bool((c["n"] < MIN_BAND_SEEDS).any())
 
 
 def bandless(scores: pd.DataFrame, band: str) -> list[str]:
-    """The learning curves ('agent on task') that `one_seed` finds, for report.md's caption."""
+    """The learning curves ('agent on task') that `few_seeds` finds, for report.md's caption."""
     return [f"{agent} on {task}" for (agent, task), g in scores.groupby(["agent", "task"])
-            if one_seed(curve(g, "return", band), band)]
+            if few_seeds(curve(g, "return", band), band)]
 
 
-def bandless_note(cells: list[str]) -> str:
-    """A caption's clause for `bandless` curves: named where they are few, counted where many."""
+def bandless_note(cells: list[str], seeds_drawn: bool = False) -> str:
+    """A caption's clause for `bandless` curves: named where they are few, counted where many;
+    `seeds_drawn` where the figure draws each of their seeds instead."""
     if not cells:
         return ""
     named = ", ".join(cells) if len(cells) <= 3 else f"{len(cells)} curves"
-    return f"; no band where one seed alone was evaluated ({named})"
+    instead = ": each seed's line instead" if seeds_drawn else ""
+    return f"; no band where fewer than {MIN_BAND_SEEDS} seeds were evaluated{instead} ({named})"

@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 
 from harness import reference
 from harness.report.builtin import ordered
+from harness.report.labels import labels
 from harness.report.merge import Arms, Sweep, published_for_arms, sweeps
 from harness.report.protocol import shared_protocol
 from harness.report.scores import done_only, seed_scores
@@ -64,4 +65,5 @@ def context(folder: Path, directories: list[Path], runs: pd.DataFrame, rows: dic
     return Context(folder, directories, runs, rows["evals"], rows["train"], rows["values"], renamed, swept,
                    published_for_arms(reference.load(), renamed), scores, final,
                    comparisons(final["agent"].unique(), renamed),
-                   Style(palette(runs["agent"], swept), band, ylim, shared_protocol(runs)), per_seed, seed, reps)
+                   Style(palette(runs["agent"], swept), band, ylim, shared_protocol(runs), labels(runs)),
+                   per_seed, seed, reps)

@@ -7,12 +7,12 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from harness.report.bands import band_name, bandless_note, curve, one_seed
+from harness.report.bands import band_name, bandless_note, curve, few_seeds
 from harness.report.builtin import ordered, soft_value
 from harness.report.context import Context
 from harness.report.markdown import image, md_text
 from harness.report.scores import seed_scores
-from harness.report.style import Style, agent_entries, figure_text, finish_axis, legend, panels
+from harness.report.style import Style, agent_entries, emphasised, figure_text, finish_axis, legend, panels
 
 
 def soft_critics(runs: pd.DataFrame) -> set[str]:
@@ -40,7 +40,8 @@ def soft_critics(runs: pd.DataFrame) -> set[str]:
 def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agents: set[str],
                           style: Style) -> Figure | None:
     """Each critic against the return it is trained to predict, on the policy it evaluates (as in the
-    TD3 paper's Figure 1): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
+    TD3 paper's Figure 1), the baseline drawn heavy and alone with its band where many agents share an
+    axes (`emphasised`): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
     stochastic policy (values.parquet), a plain critic's Q(s0, pi(s0)) against the discounted return
     of the deterministic policy (evals.parquet). Soft and plain values are on separate rows."""
     soft = seed_scores(values, ("q_initial", "soft_return"))
@@ -52,6 +53,7 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
         return None
     tasks = sorted(set(scores["task"]) | set(soft["task"]))
     grid = panels(len(tasks), rows=len(rows))
+    heavy = emphasised(set(soft["agent"]) | set(plain["agent"]))
     agents = []
     lone: set[str] = set()
     for r, (data, target, label) in enumerate(rows):
@@ -62,16 +64,19 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
                 g = t[t["agent"] == agent]
                 for column, ls in (("q_initial", "-"), (target, "--")):
                     c = curve(g, column, style.band)
-                    if one_seed(c, style.band):
-                        lone.add(figure_text(f"{agent} on {task}"))
-                    ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.6, ls=ls)
-                    ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.12, lw=0)
+                    if few_seeds(c, style.band):
+                        lone.add(f"{style.label(agent)} on {figure_text(task)}")
+                    ax.plot(c["step"], c["mean"], color=style.color(agent), ls=ls,
+                            **({"lw": 2.6, "zorder": 3} if agent == heavy else {"lw": 1.6 if heavy is None else 1.0}))
+                    if heavy is None or agent == heavy:
+                        ax.fill_between(c["step"], c["lo"], c["hi"], color=style.color(agent), alpha=0.12, lw=0)
             finish_axis(ax, figure_text(task) if r == 0 else None, label)
             ax.set_xlabel("environment steps")
     styles = [(Line2D([], [], color="0.3", lw=1.6), "critic's Q at the first state"),
               (Line2D([], [], color="0.3", lw=1.6, ls="--"), "return it predicts, measured")]
-    legend(grid, [agent_entries(ordered(set(agents)), style), styles])
-    grid.fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band: "
+    legend(grid, [agent_entries(ordered(set(agents)), style, heavy), styles])
+    whose = f" of {figure_text(heavy)} alone" if heavy else ""
+    grid.fig.suptitle(f"Critic estimate vs the return it is trained to predict\n(mean over seeds; band{whose}: "
                       f"{band_name(style.band)}{bandless_note(sorted(lone))})")
     return grid.fig
 
@@ -84,6 +89,7 @@ def section(ctx: Context) -> list[str]:
     over = overestimation_figure(scores, values, soft_agents, ctx.style)
     if not over:
         return []
+    heavy = emphasised(set(values["agent"]) | set(scores.loc[~scores["agent"].isin(soft_agents), "agent"]))
     missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))
     soft_text = ("Soft critics (SAC; the top row): Q(s0, a0) at a sampled first action against the soft "
                  "return Σ γ^t r_t − α Σ_{t≥1} γ^t log π(a_t|s_t) of the stochastic policy, from the extra "
@@ -94,7 +100,8 @@ def section(ctx: Context) -> list[str]:
            image(ctx.figure(over, "overestimation"), "overestimation"), "",
            "Each critic against the return it is trained to predict, measured by Monte Carlo on the policy it "
            f"evaluates. {soft_text}{plain_text}Solid above dashed: the critic's estimate at the first state "
-           f"is above the return measured from that state. Band: {band_name(ctx.style.band)}.", ""]
+           f"is above the return measured from that state. Band: {band_name(ctx.style.band)}"
+           + (f", drawn for {md_text(heavy)} alone, whose lines are the thick ones" if heavy else "") + ".", ""]
     if missing:
         out += [f"No soft-return measurements for {', '.join(map(md_text, missing))} (results made before "
                 "`values.parquet`): their soft critics are not compared with a plain return.", ""]

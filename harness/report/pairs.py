@@ -52,7 +52,7 @@ def lines(pairs: pd.DataFrame) -> list[str]:
             "measures it). A − B is the difference of mean returns with a 95% Welch t interval, which keeps its coverage "
             "at 5 seeds a side. P(A > B) on that task alone, with " + POI_INTERVAL + " "
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were A and B alike everywhere, about "
-            f"{0.05 * n:.1f} of its A − B intervals would still leave out 0 by chance alone.", "",
+            f"{0.05 * n:.2g} of its A − B intervals would still leave out 0 by chance alone.", "",
             md_table(["task", "A", "B", "step", "seeds", "IQM of A", "IQM of B", "A − B (mean)", "P(A > B)"], rows),
             ""]
 

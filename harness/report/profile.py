@@ -8,29 +8,41 @@ from matplotlib.lines import Line2D
 from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
-from harness.report.markdown import image
-from harness.report.scores import at_final, rng_for, task_scores
-from harness.report.style import Style, figure_text, legend, one_axes
+from harness.report.markdown import image, md_text
+from harness.report.scores import MAX_RETURN, at_final, rng_for, task_scores
+from harness.report.style import Style, emphasised, figure_text, legend, one_axes
+
+TAU_STEP = 0.05  # the profile's τ axis ends at a multiple of this, one past the best run
 
 
 def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> Figure:
-    """The whole distribution of final scores, which a single aggregate number hides."""
-    taus = np.linspace(0.0, 1.0, 101)
+    """The whole distribution of final scores, which a single aggregate number hides. τ runs from 0
+    to just past the best run, where every curve has reached 0; with more than MANY agents only the
+    baseline keeps its band (`emphasised`), so that the lines stay readable."""
+    best = float(values["return"].max()) / MAX_RETURN if len(values) else 1.0
+    top = min(1.0, max(TAU_STEP, np.ceil(best / TAU_STEP + 1) * TAU_STEP))
+    taus = np.linspace(0.0, top, 101)
     fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
+    agents = ordered(values["agent"].unique())
+    heavy = emphasised(agents)
     entries = []
-    for agent in ordered(values["agent"].unique()):
+    for agent in agents:
         per_task = task_scores(values, agent)
         point, lo, hi = stats.performance_profile([per_task[t] for t in sorted(per_task)], taus,
                                                   rng_for(seed, f"profile/{agent}"), reps)
-        ax.plot(taus, point, color=style.color(agent), lw=1.8)
-        ax.fill_between(taus, lo, hi, color=style.color(agent), alpha=0.2, lw=0)
+        ax.plot(taus, point, color=style.color(agent), lw=2.6 if agent == heavy else 1.6,
+                zorder=3 if agent == heavy else 2)
+        if heavy is None or agent == heavy:
+            ax.fill_between(taus, lo, hi, color=style.color(agent), alpha=0.2, lw=0)
         count = f"{len(per_task)} task{'s' if len(per_task) != 1 else ''}"
-        entries.append((Line2D([], [], color=style.color(agent), lw=2), figure_text(f"{agent} ({count})")))
+        entries.append((Line2D([], [], color=style.color(agent), lw=3 if agent == heavy else 2),
+                        f"{style.label(agent)} ({count})"))
     ax.set_xlabel(r"normalized score $\tau$ (return / 1000)")
     ax.set_ylabel(r"fraction of runs with score > $\tau$")
-    ax.set_title("Performance profile at the final evaluation (95% stratified bootstrap CI)")
-    ax.set_xlim(0, 1)
+    bands = "95% stratified bootstrap CI" + (f" of {heavy} alone" if heavy else "")
+    ax.set_title(f"Performance profile at the final evaluation ({figure_text(bands)})")
+    ax.set_xlim(0, top)
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     legend(one_axes(fig, ax), [entries])
@@ -40,7 +52,11 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
 def section(ctx: Context) -> list[str]:
     if ctx.final.empty:
         return []
-    profile = ctx.figure(profile_figure(at_final(ctx.final), ctx.seed, ctx.reps, ctx.style), "performance_profile")
+    final = at_final(ctx.final)
+    profile = ctx.figure(profile_figure(final, ctx.seed, ctx.reps, ctx.style), "performance_profile")
+    heavy = emphasised(final["agent"].unique())
     return ["### Performance profile", "", image(profile, "performance profile"), "",
-            "Fraction of runs (averaged over tasks) whose final score exceeds τ; band: 95% percentile interval "
-            f"of a stratified bootstrap ({ctx.reps:,} resamples).", ""]
+            "Fraction of runs (averaged over tasks) whose final score exceeds τ, with τ up to just past the best "
+            f"run; band: 95% percentile interval of a stratified bootstrap ({ctx.reps:,} resamples)"
+            + (f", drawn for {md_text(heavy)} alone (the thick line) so that {final['agent'].nunique()} agents stay "
+               "readable" if heavy else "") + ".", ""]

@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from harness import stats
-from harness.report.bands import band_name, bandless_note, curve, one_seed
+from harness.report.bands import band_name, bandless_note, curve, few_seeds
 from harness.report.builtin import natural
 from harness.report.context import Context
 from harness.report.markdown import file_name, image, md_table, md_text
@@ -85,7 +85,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
         for data, ls, label in ((final, "-", "final evaluation"), (recent, "--", f"mean of last {LAST_EVALS}")):
             swept = data[data["agent"].isin(members)].assign(at=lambda x: x["agent"].map(members))
             c = curve(swept.rename(columns={"step": "at_step", "at": "step"}), "return", style.band)
-            if one_seed(c, style.band):
+            if few_seeds(c, style.band):
                 lone.add(f"{swept_name} on {figure_text(task)}")
             entries[f"{swept_name}: {label}"], = ax.plot(c["step"], c["mean"], color="0.2", ls=ls, marker="o", ms=4)
             ax.fill_between(c["step"], c["lo"], c["hi"], color="0.2", alpha=0.12, lw=0)
@@ -119,7 +119,7 @@ def sensitivity(scores: pd.DataFrame, train: pd.DataFrame, members: dict[str, fl
                 rows.append(row)
             if len(ref):
                 ref_curve = curve(ref.assign(step=0), "return", style.band)
-                if one_seed(ref_curve, style.band):
+                if few_seeds(ref_curve, style.band):
                     lone.add(f"{reference} on {figure_text(task)}")
                 b = ref_curve.iloc[0]
                 ax.axhspan(b["lo"], b["hi"], color=style.color(reference), alpha=0.12, lw=0)
@@ -213,7 +213,7 @@ def sensitivity_rows(table: pd.DataFrame, key: str) -> list[str]:
             + (f"Decades from learned {name}: log₁₀ of the member's {name} over the geometric mean of learned "
                f"{name}'s final values on that task (−1: ten times smaller). " if decades else "") +
             f"The table makes {n} comparison{'s' if n != 1 else ''}: were every member alike to `{reference}`, "
-            f"about {0.05 * n:.1f} of the intervals of either kind would still leave out 0 by chance alone.", "",
+            f"about {0.05 * n:.2g} of the intervals of either kind would still leave out 0 by chance alone.", "",
             md_table(["task", name, *([f"decades from learned {name}"] if decades else []), "step", "seeds", "mean",
                       f"− {reference}", "Welch 95%", "paired: mean, 95% (pairs, r)", "by seed (same sign)", "reading"],
                      body), ""]

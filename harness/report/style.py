@@ -3,7 +3,7 @@ legend, and how a figure is saved."""
 
 import re
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +20,20 @@ from harness.report.builtin import colors, ordered
 
 # Neighbours far apart in hue: two arms of one agent take the first two and sit side by side.
 EXTRA_COLORS = ("tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown", "tab:gray")
-# plasma from purple to orange: its first tenth is sac's blue nearly, its last sixth too pale on white
-SWEEP_COLORMAP, SWEEP_RANGE = "plasma", (0.12, 0.85)
-MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+# CMRmap from indigo through red to yellow: dark to light in order, and each step a change of hue
+# as well, so that neighbouring settings stay apart (six settings at least 25 apart in CIELAB); below
+# a quarter it runs dark blue, near sac's and near its own next step, above 0.8 too pale on white.
+SWEEP_COLORMAP, SWEEP_RANGE = "CMRmap", (0.25, 0.8)
+# Each published source's marker, the same in every report; a source missing here takes OTHER_MARKER.
+SOURCE_MARKERS = {"SimBa repo": "o", "SimbaV2 repo": "s", "TD-MPC2 repo": "^", "pytorch_sac": "D",
+                  "rl_with_resets": "v", "SpinningUp (LQNew)": "P", "DreamerV3 scores": "X"}
+OTHER_MARKER = "*"
+PUBLISHED_COLOR = "0.3"  # a published number that stands for several arms of one agent, drawn once
+BASELINE = "sac"  # the agent the others are held against (`context.comparisons`)
+MANY = 3  # more agents than this on one axes: only the baseline keeps its band
 YLIMS = ("task", "fixed")
 FIXED_YLIM = (-25.0, 1025.0)  # DMC's 0–1000, with a margin so that a line at 0 or 1000 stays visible
+TITLE_WIDTH = 90  # characters of a long figure title per line, about the width of two panels
 LEGEND_WIDTH = 44  # characters of a legend label per line, so that a legend fits a panel's slot
 TINY_SPAN = 50.0  # a return panel whose data spans less than this (5% of 0–1000) says so in its title
 
@@ -37,9 +46,25 @@ class Style:
     band: str
     ylim: str
     protocol: dict[str, str]
+    labels: dict[str, str] = field(default_factory=dict)  # what a figure calls an agent (`labels.labels`)
 
     def color(self, agent: str) -> str:
         return self.colors[agent]
+
+    def label(self, agent: str) -> str:
+        """The agent as a figure names it, ready to draw."""
+        return figure_text(self.labels.get(agent, agent))
+
+
+def source_marker(source: str) -> str:
+    return SOURCE_MARKERS.get(source, OTHER_MARKER)
+
+
+def emphasised(agents: Iterable[str]) -> str | None:
+    """The agent a crowded axes (more than MANY agents) draws heavy and with its band, the others
+    light and without: the baseline where it is among them."""
+    agents = list(agents)
+    return BASELINE if len(agents) > MANY and BASELINE in agents else None
 
 
 def palette(agents: Iterable[str], sweeps: dict[tuple[str, ...], dict[str, float]] | None = None) -> dict[str, str]:
@@ -173,8 +198,9 @@ Entry = tuple[object, str]  # a legend handle (an artist, or a tuple of them dra
 
 def legend(grid: Panels, groups: list[list[Entry]]) -> None:
     """One legend for the figure, in its spare slot where it has one, else below the panels; each
-    group of entries starts a new row (below) or follows the last (in the slot). Columns are capped
-    by the width at hand, so that long labels are never cut off."""
+    group of entries starts a new row (below) or follows the last (in the slot). Entries read down
+    each column and then on to the next, as matplotlib fills a legend and as a key is read. Columns
+    are capped by the width at hand, so that long labels are never cut off."""
     entries = [e for group in groups for e in group]
     longest = max(len(line) for _, label in entries for line in label.splitlines())
     handler = {tuple: HandlerTuple(ndivide=None)}
@@ -184,15 +210,17 @@ def legend(grid: Panels, groups: list[list[Entry]]) -> None:
         grid.spare.legend(*zip(*entries), loc="center", ncols=ncols, frameon=False, fontsize=9, handler_map=handler)
         return
     ncols = max(1, min(max(len(g) for g in groups), int(grid.fig.get_figwidth() / (0.8 + 0.075 * longest))))
-    rows: list[list[Entry]] = []
-    for group in groups:
-        rows += [group[i:i + ncols] for i in range(0, len(group), ncols)]
     blank = (Line2D([], [], alpha=0.0), " ")
-    table = [row + [blank] * (ncols - len(row)) for row in rows]
-    ordered_entries = [table[r][c] for c in range(ncols) for r in range(len(table))]  # matplotlib fills columns first
+    table: list[list[Entry]] = []
+    for group in groups:
+        height = -(-len(group) // ncols)
+        padded = group + [blank] * (height * ncols - len(group))
+        table += [[padded[c * height + r] for c in range(ncols)] for r in range(height)]
+    # One legend of the whole table: its columns run through every group's rows in turn.
+    ordered_entries = [table[r][c] for c in range(ncols) for r in range(len(table))]
     # The legend below takes its height from the panels': grow the figure by it, so that a narrow
     # figure with a long legend (one task, many agents) keeps panels of the usual size.
-    lines = sum(max(len(label.splitlines()) for _, label in row) for row in rows)
+    lines = sum(max(len(label.splitlines()) for _, label in row) for row in table)
     grid.fig.set_figheight(grid.fig.get_figheight() + 0.21 * lines)
     grid.fig.legend(*zip(*ordered_entries), loc="outside lower center", ncols=ncols, frameon=False, fontsize=9,
                     handler_map=handler)
@@ -203,5 +231,6 @@ def one_axes(fig: Figure, ax: Axes) -> Panels:
     return Panels(fig, np.array([[ax]]), [], None)
 
 
-def agent_entries(agents: Iterable[str], style: Style) -> list[Entry]:
-    return [(Line2D([], [], color=style.color(a), lw=2), figure_text(a)) for a in agents]
+def agent_entries(agents: Iterable[str], style: Style, heavy: str | None = None) -> list[Entry]:
+    """A key entry per agent, by its label; `heavy` (see `emphasised`) drawn as its lines are."""
+    return [(Line2D([], [], color=style.color(a), lw=3 if a == heavy else 2), style.label(a)) for a in agents]

@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-from harness.report.bands import band_name, bandless_note, curve, one_seed
+from harness.report.bands import band_name, bandless_note, curve, few_seeds
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import image
@@ -78,8 +78,8 @@ def temperature_figure(train: pd.DataFrame, style: Style, act_dims: Mapping[str,
                 b = curve(binned(g, column), column, style.band)
                 if b.empty:
                     continue
-                if one_seed(b, style.band):
-                    lone.add(figure_text(f"{agent} on {task}"))
+                if few_seeds(b, style.band):
+                    lone.add(f"{style.label(agent)} on {figure_text(task)}")
                 grid.axes[r, i].plot(b["step"], b["mean"], color=style.color(agent), lw=1.8)
                 grid.axes[r, i].fill_between(b["step"], b["lo"], b["hi"], color=style.color(agent), alpha=0.2, lw=0)
         positive = t["alpha"][t["alpha"] > 0]
