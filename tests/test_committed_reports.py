@@ -1,6 +1,8 @@
 """Each committed report under reports/ is what `harness report` makes of its runs now: regenerated
 by the command its README states, every table holds the numbers committed. A change to figures,
-wording or layout keeps them; a change that moves a number must regenerate the report and say so."""
+wording or layout keeps them; a change that moves a number must regenerate the report and say so.
+A folder whose README plans its report for later (dmc5-500k, until its runs are done) has none
+committed yet, and nothing to compare."""
 
 import re
 import shlex
@@ -13,7 +15,7 @@ import pytest
 from conftest import cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
-REPORTS = sorted(p.parent.name for p in (ROOT / "reports").glob("*/README.md"))
+REPORTS = sorted(p.parent.name for p in (ROOT / "reports").glob("*/report.md"))
 
 
 def report_command(name: str) -> list[str]:
@@ -40,7 +42,7 @@ def assert_same_numbers(committed: pd.DataFrame, made: pd.DataFrame, where: str)
 
 
 def test_every_committed_report_states_its_command():
-    assert {"dmc5-100k", "alpha-100k", "precision-100k", "precision-30k", "dmc5-500k"} <= set(REPORTS)
+    assert {"dmc5-100k", "alpha-100k", "precision-100k", "precision-30k"} <= set(REPORTS)
     for name in REPORTS:
         assert with_out(report_command(name), Path("x"))[0].startswith("reports/")
 
