@@ -10,8 +10,8 @@ BANDS = {
     "minmax": "min to max across seeds",
     "none": "no band",
 }
-# Fewer seeds than this give a std or a t interval no band: from two seeds a t interval is
-# ±6.4 times their half-difference, and either is a guess at a spread that two points cannot show.
+# Fewer seeds than this give a std or a t interval no band: from two seeds a t interval is ±12.7
+# times their half-difference, and either is a guess at a spread that two points cannot show.
 MIN_BAND_SEEDS = 3
 
 

@@ -57,6 +57,7 @@ class Style:
 
 
 def source_marker(source: str) -> str:
+    """A published source's marker, fixed by its label, so that a source looks the same in every report."""
     return SOURCE_MARKERS.get(source, OTHER_MARKER)
 
 
