@@ -17,7 +17,7 @@ from harness.report.aggregates import aggregate_table, improvement_table
 from harness.report.bands import bandless, bandless_note, curve
 from harness.report.builtin import ordered
 from harness.report.curves import learning_curves_figure, published_entries
-from harness.report.merge import read_runs
+from harness.report.merge import merge, read_runs
 from harness.report.overestimation import soft_critics
 from harness.report.pairs import pairs_table
 from harness.report.protocol import protocol_text, run_protocol, shared_protocol
@@ -252,6 +252,29 @@ def test_a_partial_run_is_said_to_be_in_the_curves_and_in_no_table(made):
     text = path.read_text()
     assert "The curves hold the evaluations so far of 1 run not done (partial: listed under Runs)" in text
     assert "Runs not known to be done (partial: their evaluations so far are in the curves, and in no table" in text
+
+
+def test_a_run_kept_without_status_json_is_done_where_its_evaluations_reach_its_steps(tmp_path):
+    # Results saved before the harness wrote status.json: the evaluations are the whole record. A run
+    # evaluated to its planned steps is final; one evaluated part-way, or with an unreadable
+    # status.json, is not.
+    suite = make_suite(tmp_path)
+    for agent, task, seed, cut in [("sac", "cartpole-swingup", 0, None), ("sac", "cartpole-swingup", 1, 200_000),
+                                   ("sac", "reacher-easy", 0, "garbage")]:
+        run = store.run_dir(tmp_path, SUITE, agent, task, seed)
+        if cut == "garbage":
+            (run / "status.json").write_text("{not json")
+            continue
+        (run / "status.json").unlink()
+        if cut:
+            evals = pd.read_parquet(run / "evals.parquet")
+            store.write_rows(run / "evals.parquet", evals[evals["step"] <= cut].to_dict("records"),
+                             store.EVAL_SCHEMA)
+    runs = merge([suite])[0].set_index(["agent", "task", "seed"])
+    assert runs.loc[("sac", "cartpole-swingup", 0), ["state", "step"]].tolist() == ["done", 500_000]
+    assert "no status.json" in runs.loc[("sac", "cartpole-swingup", 0), "reason"]
+    assert runs.loc[("sac", "cartpole-swingup", 1), "state"] == "unknown"
+    assert runs.loc[("sac", "reacher-easy", 0), "state"] == "unknown"
 
 
 def test_compute_table_gives_each_groups_wall_time_and_throughput(made):
