@@ -81,11 +81,12 @@ def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> 
 
 def import_from_working_dir() -> None:
     """Let a `module:Class` the user names find its module in the working directory, as `python -m`
-    would; appended, so that it never shadows an installed package. Only for names the user gives
-    (`run`'s suite and --agents, `record --agent-code`, `list --params`): report, status and export
-    import no agent code, and nothing a results folder names is ever imported."""
-    if os.getcwd() not in sys.path:
-        sys.path.append(os.getcwd())
+    would, but no other import: only the modules of names the user gives (`run`'s suite and --agents,
+    `record --agent-code`, `list --params`) are looked for there (`harness.workdir`). Report, status
+    and export import no agent code, and nothing a results folder names is ever imported."""
+    from harness import workdir
+
+    workdir.search(os.getcwd())
 
 
 def check_ray(address: str | None, device: str, cpus: float, gpus: float) -> None:

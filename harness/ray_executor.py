@@ -19,7 +19,7 @@ import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from rich.console import Console
 
-from harness import lock, runner, runstate, scheduler
+from harness import lock, runner, runstate, scheduler, workdir
 from harness.display import Display
 from harness.errors import UserError
 from harness.loop import GroupSpec
@@ -70,11 +70,15 @@ class Relay:
 
 
 @ray.remote(max_retries=MAX_RETRIES, retry_exceptions=False)
-def train_task(spec: GroupSpec, board: "ray.actor.ActorHandle", threads: int) -> str | None:
-    """Train one group in a Ray worker with the local workers' log and failure handling."""
+def train_task(spec: GroupSpec, board: "ray.actor.ActorHandle", threads: int,
+               searched: tuple[str, list[str]] | None) -> str | None:
+    """Train one group in a Ray worker with the local workers' log and failure handling, finding
+    user-named modules where the driver does (`harness.workdir`)."""
     import torch
 
     torch.set_num_threads(threads)
+    if searched is not None:
+        workdir.search(*searched)
     relay = Relay(board)
     return runner.run_group(spec, relay.put, relay.should_stop)
 
@@ -190,7 +194,7 @@ def supervise(groups: list[GroupSpec], console: Console, locked: list[Path],
     board = Board.options(scheduling_strategy=here).remote()
     threads = max(1, int(num_cpus))
     tasks = {train_task.options(num_cpus=num_cpus, num_gpus=num_gpus, name=f"harness {g.name}").remote(
-        g, board, threads): g for g in groups}
+        g, board, threads, workdir.searched()): g for g in groups}
     pending = list(tasks)
     started: set[str] = set()
     heard = {g.name: time.monotonic() for g in groups}  # when each group last sent word

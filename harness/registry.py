@@ -5,7 +5,7 @@ A name is one of
 - a name an installed package registers in the `harness.agents` entry point group, e.g. in its
   pyproject.toml: `[project.entry-points."harness.agents"]` then `my-sac = "my_pkg.agent:MySAC"`;
 - `module:Class`, a class in a module of your own (the command line also looks for the module
-  in its working directory).
+  in its working directory, and for no other module there: `harness.workdir`).
 
 An agent from outside `agents/` is a class that satisfies `agents.protocol.Agent` and declares
 its hyperparameters as a class attribute `PARAMS`, a dict of `agents.params.Param` that holds
@@ -18,7 +18,7 @@ import importlib.metadata
 from agents import AGENTS, AgentSpec
 from agents.params import Param
 from agents.protocol import missing
-from harness import store
+from harness import store, workdir
 from harness.errors import UserError, unknown
 
 ENTRY_POINTS = "harness.agents"
@@ -43,6 +43,7 @@ def lookup(name: str) -> AgentSpec:
         module, _, attr = name.partition(":")
         if not module or not attr:
             raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
+        workdir.name(module)
         try:
             imported = importlib.import_module(module)
         except Exception as e:  # the module's own code runs here: any error, a SyntaxError or what it raises

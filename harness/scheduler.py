@@ -12,7 +12,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from harness import lock, runstate
+from harness import lock, runstate, workdir
 from harness.display import Display
 from harness.loop import GroupSpec
 from harness.runner import DISK_FULL_MARK, mark_failed, run_group
@@ -36,12 +36,15 @@ class Worker:
     pid: int
 
 
-def _init_worker(q: "mp.Queue", driver_stop: "mp.synchronize.Event") -> None:
-    """One torch thread; stop cleanly on SIGINT/SIGTERM or the driver's request; die with the parent process."""
+def _init_worker(q: "mp.Queue", driver_stop: "mp.synchronize.Event", searched: tuple[str, list[str]] | None) -> None:
+    """One torch thread; the parent's search for user-named modules (`harness.workdir`); stop cleanly
+    on SIGINT/SIGTERM or the driver's request; die with the parent process."""
     import torch
 
     global QUEUE, DRIVER_STOP
     QUEUE, DRIVER_STOP = q, driver_stop
+    if searched is not None:
+        workdir.search(*searched)
     torch.set_num_threads(1)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: STOP.set())
@@ -88,6 +91,10 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
     that never returns), or all of them at a second Ctrl-C, are abandoned: their workers are
     ended, and their runs are pending again, to resume from their last checkpoint.
     """
+    # A spawned process starts as `python -c`, which puts its working directory first on sys.path
+    # until its parent's path replaces it: a `multiprocessing.py` there would run. Set before the
+    # first one starts (the queue's resource tracker).
+    os.environ["PYTHONSAFEPATH"] = "1"
     ctx = mp.get_context("spawn")
     q, stop = ctx.Queue(), ctx.Event()
     requests: list[float] = []  # when each SIGINT or SIGTERM came
@@ -97,7 +104,8 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
     # it, so that no KeyboardInterrupt lands inside the pool's own threads and queues.
     previous = {sig: signal.signal(sig, lambda *_: requests.append(time.monotonic()))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q, stop))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(q, stop, workdir.searched()))
     stopping: float | None = None  # when the groups were asked to stop
     pids: list[int] = []
     heard = {g.name: time.monotonic() for g in groups}  # when each group last sent word

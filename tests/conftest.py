@@ -28,13 +28,13 @@ def cli_main(monkeypatch, *args: str) -> int:
 
     The tests' one way to call the command line; a test starts `harness_cmd` as a subprocess only
     where a process of its own is the point (signals, resource limits, MUJOCO_GL read at import).
-    What `main` changes for the process (its warning format, the working directory on sys.path) is
-    put back when `monkeypatch` undoes.
+    What `main` changes for the process (its warning format, the finder of modules in the working
+    directory on sys.meta_path) is put back when `monkeypatch` undoes.
     """
     from harness import cli
 
     monkeypatch.setattr(sys, "argv", ["harness", *args])
-    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.setattr(sys, "meta_path", list(sys.meta_path))
     monkeypatch.setattr(warnings, "showwarning", warnings.showwarning)
     with pytest.raises(SystemExit) as exit_:
         cli.main()

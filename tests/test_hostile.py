@@ -25,7 +25,7 @@ import pytest
 import torch
 
 from conftest import POISONED, ROOT, STUCK, cli_main, ctrl_c_when_stuck, harness_cmd
-from harness import checkpoint, lock, runstate, store, suite, untrusted
+from harness import checkpoint, lock, runstate, store, suite, untrusted, workdir
 from harness.groupstate import CHECKPOINT_FORMAT
 from harness.loop import GroupSpec, train_group
 
@@ -402,7 +402,42 @@ def test_only_a_name_the_user_gives_finds_code_in_the_working_directory(trained,
     monkeypatch.chdir(tmp_path)
     args = {"report": ["--out", str(tmp_path / "r"), "--reps", "20"], "export": [str(tmp_path / "e")]}
     assert cli_main(monkeypatch, command, str(root / "smoke"), *args.get(command, [])) == 0
-    assert str(tmp_path) not in sys.path
+    assert str(tmp_path) not in sys.path and workdir.searched() is None
+
+
+# A module of the working directory that an installed package (pandas: pytz) or a spawned worker
+# (multiprocessing) would import if it found it: it must never run.
+OPTIONAL = '''import os, pathlib
+pathlib.Path(__file__).with_name(f"{__name__}-ran-{os.getpid()}").write_text("ran")
+raise ImportError("planted")
+'''
+NAMED = '''import os, pathlib
+pathlib.Path(__file__).with_name(f"named-{os.getpid()}").write_text("")
+''' + AGENT_MODULE.format(cls="Named")
+
+
+def test_run_finds_only_the_modules_the_user_names_in_its_working_directory(tmp_path):
+    """Started as the `harness` console script starts (its own folder first on sys.path, not the
+    working directory), with two workers: the agent's module loads in the parent and the workers,
+    the modules pandas and a spawned worker would try do not."""
+    work, scripts = tmp_path / "work", tmp_path / "bin"
+    work.mkdir(), scripts.mkdir()
+    (scripts / "harness_main.py").write_text("from harness.cli import main\nif __name__ == '__main__':\n    main()\n")
+    for planted in ("pytz", "multiprocessing"):
+        (work / f"{planted}.py").write_text(OPTIONAL)
+    (work / "named_agent.py").write_text(NAMED)
+    args = [*run_with(agents="named_agent:Named", tasks=f"{TASK},reacher-easy"), "--workers", "2",
+            "--out", str(tmp_path / "out")]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONSAFEPATH"}  # as a user's shell has it
+    proc = subprocess.Popen([sys.executable, str(scripts / "harness_main.py"), *args], cwd=work, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    output, _ = proc.communicate(timeout=600)
+    assert not [p.name for p in work.glob("*-ran-*")], output
+    assert proc.returncode == 0, output
+    loaded = {int(p.name.removeprefix("named-")) for p in work.glob("named-*")}
+    assert proc.pid in loaded and len(loaded) >= 2, loaded  # the parent's planning, and a worker's training
+    for task in (TASK, "reacher-easy"):
+        assert runstate.state(store.run_dir(tmp_path / "out", "smoke", "named_agent.Named", task, 0)) == "done"
 
 
 def test_a_report_reads_what_it_needs_of_an_agent_from_config_json(trained, tmp_path, monkeypatch, capsys):

@@ -30,7 +30,6 @@ def results(tmp_path_factory):
     """One seed of the outside agent trained by `harness run`, started in the folder of its module."""
     out = tmp_path_factory.mktemp("results")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(sys, "path", list(sys.path))  # the command line adds its working directory
         mp.chdir(EXAMPLES)
         code = cli_main(mp, "run", "--suite", "smoke", "--agents", NAME, "--tasks", TASK, "--seeds", "1",
                         "--steps", str(TINY["steps"]), *sets(TINY), "--workers", "1", "--out", str(out))

@@ -1,0 +1,57 @@
+"""The working directory as a place to import an outside agent's module from, for the modules of the
+agents the user names and no other.
+
+`python -m` would put the folder on `sys.path`, where every import of every package looks: a
+`pytz.py` there would run the moment pandas tries its optional pytz. Here a finder last on
+`sys.meta_path` answers only for the top-level names it was given, so an installed module always
+wins and no other name ever finds a file of the folder. Worker processes search as their parent
+does: they get `searched()` and pass it to `search`.
+"""
+
+import importlib.abc
+import importlib.machinery
+import sys
+from collections.abc import Iterable
+from importlib.machinery import ModuleSpec
+
+
+class NamedModules(importlib.abc.MetaPathFinder):
+    """Finds the top-level modules `names`, and only those, in `folder`."""
+
+    def __init__(self, folder: str) -> None:
+        self.folder = folder
+        self.names: set[str] = set()
+
+    def find_spec(self, fullname: str, path: object = None, target: object = None) -> ModuleSpec | None:
+        if path is not None or fullname not in self.names:  # a submodule: its package's own path finds it
+            return None
+        return importlib.machinery.PathFinder.find_spec(fullname, [self.folder])
+
+
+def search(folder: str, names: Iterable[str] = ()) -> None:
+    """From now on, look in `folder` for the top-level modules `names` and for those `name` adds."""
+    finder = _finder()
+    if finder is None or finder.folder != folder:
+        if finder is not None:
+            sys.meta_path.remove(finder)
+        finder = NamedModules(folder)
+        sys.meta_path.append(finder)
+    finder.names.update(names)
+
+
+def name(module: str) -> None:
+    """Let the top-level package of `module`, which the user named, be found in the folder searched,
+    where one is (`search`); elsewhere, nothing."""
+    finder, top = _finder(), module.partition(".")[0]
+    if finder is not None and top:
+        finder.names.add(top)
+
+
+def searched() -> tuple[str, list[str]] | None:
+    """The folder searched and the names looked for there, for a worker process; None where none is."""
+    finder = _finder()
+    return None if finder is None else (finder.folder, sorted(finder.names))
+
+
+def _finder() -> NamedModules | None:
+    return next((f for f in sys.meta_path if isinstance(f, NamedModules)), None)
