@@ -341,6 +341,11 @@ def report(
     if names == []:
         raise UserError("--agents names no agent; give a comma-separated list, e.g. sac,td3")
     target = out if out is not None else Path("reports") / directories[0].resolve().name
+    for directory in directories:
+        # Its own results folder is where a committed report goes; its runs are no place for one.
+        if target.resolve().is_relative_to((directory / "runs").resolve()):
+            raise UserError(f"--out {target} is inside the runs of {directory}; give a folder outside "
+                            f"{directory / 'runs'}")
     path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps, ylim=ylim,
                         agents=names)
     console.print(f"report in {path}")
@@ -369,16 +374,21 @@ def export(
     dest: Annotated[Path, typer.Argument(help="where to copy them, e.g. reports/dmc5-100k")],
     partial: Annotated[bool, typer.Option(help="also runs stopped part-way (their status says interrupted at step "
                                                "N): their evaluations so far, to commit at a working stop")] = False,
+    agent_code: Annotated[list[str], typer.Option(help=AGENT_CODE_HELP)] = [],
 ) -> None:
     """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit), with
     each run's final policy as its actor's weights (policy/step_<N>.safetensors); checkpoints, the
-    runs' own policy files and recordings stay behind. Safe to repeat as more runs finish."""
+    runs' own policy files and recordings stay behind; an outside agent's policy only with --agent-code.
+    Safe to repeat as more runs finish."""
     from harness import policy
 
     if dest.resolve() == directory.resolve():
         raise UserError(f"{dest} is the results folder itself; give another folder")
     if dest.resolve().is_relative_to(directory.resolve()):
         raise UserError(f"{dest} is inside the results folder {directory}; give a folder outside it")
+    if directory.resolve().is_relative_to(dest.resolve()):
+        raise UserError(f"{dest} holds the results folder {directory}; give a folder outside it")
+    code = user_agents(agent_code)
 
     def kept(run: Path) -> bool:
         st = runstate.read(run)
@@ -388,7 +398,7 @@ def export(
     policies = []
 
     def add_policy(run: Path, target: Path) -> None:
-        if runstate.state(run) == "done" and (path := policy.export(run, target)):
+        if runstate.state(run) == "done" and (path := policy.export(run, target, code)):
             policies.append(path)
 
     copied, left = store.export_done(directory, dest, kept, add_policy)

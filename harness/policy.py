@@ -6,6 +6,7 @@ critic); an export keeps the final one's actor as `policy/step_<N>.safetensors`
 recordings, evaluations and later inspection.
 """
 
+import re
 import warnings
 from collections.abc import Collection
 from pathlib import Path
@@ -73,11 +74,29 @@ def load(run: Path, step: int | None = None, device: str = "cpu",
             state = policyfile.read(path, meta, step, env.obs_dim, env.act_dim, agent.policy_state(0))
         agent.load_policy_state(state)
     except (KeyError, TypeError, RuntimeError) as e:
-        raise UserError(f"{path} does not fit {where}: {e}".splitlines()[0]) from None
+        raise UserError(f"{path} does not fit {where}: {misfit(e)}") from None
     if not all(torch.isfinite(t).all() for t in tensors(state)):
         # No policy the harness saves holds one: a seed whose weights stop being finite fails first.
         raise UserError(f"{path} holds weights that are not finite; no run of the harness saves such a policy")
     return agent, step
+
+
+# torch's line for one tensor of a state_dict whose shape differs from the module's
+SIZE_MISMATCH = re.compile(r"size mismatch for (\S+): copying a param with shape torch\.Size\((\[[^\]]*\])\) from "
+                           r"checkpoint, the shape in current model is torch\.Size\((\[[^\]]*\])\)\.?")
+MISFIT_CHARS = 400  # of the keys and shapes that differ: the first few tell what is wrong
+
+
+def misfit(error: Exception) -> str:
+    """Why a policy's state does not load, in one line. torch names what differs (keys missing or
+    unexpected, shapes) only on the lines after its first, "Error(s) in loading state_dict for Actor:"."""
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    if not lines:
+        return type(error).__name__
+    details = "; ".join(SIZE_MISMATCH.sub(r"\1 is \2 in the file and \3 for the config", line).rstrip(".")
+                        for line in lines[1:])
+    text = f"{lines[0].rstrip(':')}: {details}" if details else lines[0]
+    return text if len(text) <= MISFIT_CHARS else text[:MISFIT_CHARS] + " ..."
 
 
 def tensors(state: object) -> list[torch.Tensor]:
@@ -95,13 +114,14 @@ def critic_saved(run: Path, step: int) -> bool:
     return store.policy_file(run, step).suffix != policyfile.SUFFIX
 
 
-def export(run: Path, target: Path) -> Path | None:
+def export(run: Path, target: Path, code: dict[str, AgentSpec] | None = None) -> Path | None:
     """Write `run`'s final policy into `target`, its exported copy, as the actor only (harness/policyfile.py);
-    None where the run saved none, or (with a warning) where it cannot be read."""
+    None where the run saved none, or (with a warning) where it cannot be read. An outside agent's
+    class must be among `code` (see `agent_of`)."""
     if not store.policy_steps(run):
         return None
     try:
-        agent, step = load(run)
+        agent, step = load(run, code=code)
     except UserError as e:
         warnings.warn(f"{e}; its policy is left out of the export", stacklevel=2)
         return None

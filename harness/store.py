@@ -277,6 +277,16 @@ def read_config(run: Path) -> dict | None:
     return meta
 
 
+def planned_steps(run: Path) -> int | None:
+    """The steps a run's config.json plans, or None where it has none it can read (a report says
+    so of the run itself)."""
+    try:
+        meta = read_config(run)
+    except UserError:
+        return None
+    return None if meta is None else meta["config"].get("steps")  # checked to be a whole number where given
+
+
 def write_rows(path: Path, rows: list[dict], schema: pa.Schema) -> None:
     """Write rows as a parquet file of exactly `schema` (a column a row lacks is null)."""
     table = pa.Table.from_pylist([{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema)
@@ -468,6 +478,11 @@ def export_done(root: Path, dest: Path, done: Callable[[Path], bool],
             if not done(run):
                 left.append(run)
                 continue
+            odd = [(name, what) for name in RESULT_FILES + LATER_FILES if (what := untrusted.not_plain(run / name))]
+            if odd:
+                warnings.warn(f"{run / odd[0][0]} is {odd[0][1]}, not a plain file; left out", stacklevel=2)
+                left.append(run)
+                continue
             missing = [name for name in RESULT_FILES if not (run / name).is_file()]
             if missing:
                 warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
@@ -476,10 +491,11 @@ def export_done(root: Path, dest: Path, done: Callable[[Path], bool],
             names = RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file())
             # What a report would refuse to read is not copied either: a sparse file of a terabyte
             # takes no room where it is, and all of it in a copy.
-            large = [name for name in names if (run / name).stat().st_size > untrusted.DATA_LIMIT]
+            large = [name for name in names if (run / name).stat().st_size > untrusted.read_limit(run / name)]
             if large:
-                warnings.warn(f"{run / large[0]} is {(run / large[0]).stat().st_size:,} bytes, more than the "
-                              f"{untrusted.DATA_LIMIT:,} read from a results file; left out", stacklevel=2)
+                path = run / large[0]
+                warnings.warn(f"{path} is {path.stat().st_size:,} bytes, more than the {untrusted.read_limit(path):,} "
+                              "read from a results file; left out", stacklevel=2)
                 left.append(run)
                 continue
             target = stage / run.relative_to(root)
@@ -513,6 +529,23 @@ def impossible_values(frame: pd.DataFrame) -> str | None:
         return f"infinite values in {', '.join(infinite)}"
     cold = int((frame["alpha"] <= 0).sum()) if "alpha" in frame else 0
     return count(cold, "temperature") + " not above 0" if cold else None
+
+
+def evals_problem(frame: pd.DataFrame, planned: int | None) -> str | None:
+    """What no run's evals.parquet holds, said in a few words, or None: no rows (a run writes its
+    file at its first evaluation, step 0), a step outside 0..planned (its config's steps; only the
+    lower bound where its config cannot be read), or an episode of one evaluation twice."""
+    if frame.empty:
+        return "no rows"
+    steps = frame["step"]
+    if steps.min() < 0 or (planned is not None and steps.max() > planned):
+        bound = "on" if planned is None else f"to the {planned:,} it plans"
+        return f"steps from {steps.min():,} to {steps.max():,}; a run evaluates from step 0 {bound}"
+    twice = frame.duplicated(["step", "episode"])
+    if twice.any():
+        step, episode = frame.loc[twice.idxmax(), ["step", "episode"]]
+        return f"episode {episode} of the evaluation at step {step:,} more than once"
+    return None
 
 
 IDENTIFYING = ("agent", "task", "seed", "step", "episode")  # columns no row of ours leaves empty
@@ -577,7 +610,7 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if len(frame) and not ((frame["agent"] == agent) & (frame["task"] == task) & (frame["seed"] == seed)).all():
             warnings.warn(f"{path}: rows of another run than {agent}/{task}/seed={seed}; left out", stacklevel=2)
             continue
-        problem = impossible_values(frame)
+        problem = impossible_values(frame) or (evals_problem(frame, planned_steps(run)) if kind == "evals" else None)
         if problem:
             warnings.warn(f"{path}: {problem}; left out", stacklevel=2)
             continue

@@ -41,13 +41,32 @@ def open_plain(path: Path) -> BinaryIO:
     try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
-            kind = next((name for test, name in KINDS if test(mode)), "a special file")
-            raise Refused(f"{path} is {kind}, not a plain file")
+            raise Refused(f"{path} is {kind(mode)}, not a plain file")
         os.set_blocking(fd, True)
         return os.fdopen(fd, "rb")
     except BaseException:
         os.close(fd)
         raise
+
+
+def kind(mode: int) -> str:
+    """What a file of `mode` that is not a plain file is, in words: "a FIFO", "a folder"."""
+    return next((name for test, name in KINDS if test(mode)), "a special file")
+
+
+def not_plain(path: Path) -> str | None:
+    """What `path` is where it is there but not a plain file (`kind`), else None. It is not opened,
+    so a FIFO cannot block."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return None
+    return None if stat.S_ISREG(mode) else kind(mode)
+
+
+def read_limit(path: Path) -> int:
+    """The most the harness reads of a file of this name: TEXT_LIMIT for JSON and TOML, else DATA_LIMIT."""
+    return TEXT_LIMIT if Path(path).suffix in (".json", ".toml") else DATA_LIMIT
 
 
 def read(path: Path, limit: int) -> bytes:

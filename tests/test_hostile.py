@@ -240,14 +240,15 @@ def test_a_malformed_config_is_one_line_for_run_and_record(trained, tmp_path, mo
         assert list(read_runs(root / "smoke")["state"]) == ["done"]
 
 
-def test_a_policy_that_does_not_fit_its_config_is_one_line(trained, tmp_path, monkeypatch, capsys):
+def test_a_policy_that_does_not_fit_names_the_shapes_that_differ(trained, tmp_path, monkeypatch, capsys):
     root = copy_of(trained, tmp_path)
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
     meta = json.loads((run / "config.json").read_text())
     meta["config"]["hidden"] = 64
     (run / "config.json").write_text(json.dumps(meta))
     assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
-    one_line_error(capsys, "does not fit", "config.json")
+    err = one_line_error(capsys, "does not fit", "Error(s) in loading state_dict for Actor: ")
+    assert re.search(r"net\.0\.weight is \[1, 5, 16\] in the file and \[1, 5, 64\] for the config", err), err
 
 
 def test_export_leaves_out_a_done_run_without_its_files_and_refuses_a_file(trained, tmp_path, monkeypatch, capsys):
@@ -1169,3 +1170,81 @@ def test_a_parquet_of_more_rows_than_a_run_writes_is_left_out_with_its_size(trai
     store.write_rows(path, big.to_dict("records"), store.EVAL_SCHEMA)
     with pytest.warns(UserWarning, match=f"evals.parquet: {store.MAX_ROWS + 1:,} rows, more than the"):
         assert store.load(root / "smoke", "evals").empty
+
+
+# -- issue 40, what a cold try found after the causes above -----------------------------------------
+
+def test_export_takes_an_outside_agents_policy_with_agent_code(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    # The docs' example agent is SAC with one more key: sac's saved policy loads into it.
+    as_an_older_run(store.run_dir(root, "smoke", "sac", TASK, 0), base_agent="my_sac:ScaledEntropySAC")
+    shutil.copy(EXAMPLES / "my_sac.py", tmp_path)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "my_sac", raising=False)
+    export = ["export", str(root / "smoke"), str(tmp_path / "e")]
+    assert cli_main(monkeypatch, *export) == 0
+    err = capsys.readouterr().err
+    assert "allow it with --agent-code my_sac:ScaledEntropySAC; its policy is left out of the export" in err
+    assert not list((tmp_path / "e").rglob("*.safetensors"))
+    assert cli_main(monkeypatch, *export, "--agent-code", "my_sac:ScaledEntropySAC") == 0, capsys.readouterr().err
+    assert "importing user code for agent my_sac:ScaledEntropySAC" in capsys.readouterr().err
+    assert [p.name for p in (tmp_path / "e").rglob("*.safetensors")] == ["step_400.safetensors"]
+
+
+@pytest.mark.parametrize("name", ["values.parquet", "config.json"])
+def test_export_says_a_results_file_that_is_a_fifo_is_not_a_plain_file(trained, tmp_path, monkeypatch, capsys, name):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / name
+    path.unlink()
+    os.mkfifo(path)
+    dest = tmp_path / "export"
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
+    assert f"{path} is a FIFO, not a plain file; left out" in capsys.readouterr().err
+    assert not dest.exists()
+
+
+def test_export_bounds_a_json_file_by_what_a_json_read_takes(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "config.json"
+    path.write_text(path.read_text() + " " * untrusted.TEXT_LIMIT)  # JSON still, larger than a JSON read takes
+    dest = tmp_path / "export"
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(dest)) == 0
+    assert f"more than the {untrusted.TEXT_LIMIT:,} read from a results file; left out" in capsys.readouterr().err
+    assert not dest.exists()
+
+
+@pytest.mark.parametrize("change, said", [
+    (lambda rows: rows.assign(step=rows["step"] - 200), "steps from -200 to 200; a run evaluates from step 0 to "
+                                                        "the 400 it plans"),
+    (lambda rows: rows.assign(step=rows["step"].where(rows["step"] < 400, 2**62)),
+     "steps from 0 to 4,611,686,018,427,387,904;"),
+    (lambda rows: rows.assign(step=rows["step"].clip(upper=200)), "episode 0 of the evaluation at step 200 more "
+                                                                   "than once"),
+    (lambda rows: rows.head(0), "no rows"),
+], ids=["negative", "2^62", "repeated", "empty"])
+def test_evaluations_outside_the_runs_steps_or_twice_are_left_out_with_a_warning(trained, tmp_path, change, said):
+    root = copy_of(trained, tmp_path)
+    second = store.run_dir(root, "smoke", "sac", TASK, 1)
+    shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
+    evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
+    store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
+    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    store.write_rows(path, change(pd.read_parquet(path)).to_dict("records"), store.EVAL_SCHEMA)
+    with pytest.warns(UserWarning, match=re.escape(f"{path}: {said}")):
+        kept = store.load(root / "smoke", "evals")
+    assert set(kept["seed"]) == {1}
+
+
+def test_report_refuses_an_out_among_the_runs_and_export_a_dest_above_its_source(trained, tmp_path, monkeypatch,
+                                                                                  capsys):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    before = sorted(p.name for p in run.iterdir())
+    assert cli_main(monkeypatch, *report_args(root, run)) == 2
+    one_line_error(capsys, f"--out {run} is inside the runs of {root / 'smoke'}")
+    assert sorted(p.name for p in run.iterdir()) == before
+    assert cli_main(monkeypatch, *report_args(root, root / "smoke")) == 0  # where a committed report goes
+    assert (root / "smoke" / "report.md").is_file()
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(root)) == 2
+    one_line_error(capsys, f"{root} holds the results folder {root / 'smoke'}")
+    assert not (root / "runs").exists()
