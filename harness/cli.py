@@ -82,8 +82,8 @@ def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> 
 def import_from_working_dir() -> None:
     """Let a `module:Class` the user names find its module in the working directory, as `python -m`
     would, but no other import: only the modules of names the user gives (`run`'s suite and --agents,
-    `record --agent-code`, `list --params`) are looked for there (`harness.workdir`). Report, status
-    and export import no agent code, and nothing a results folder names is ever imported."""
+    --agent-code, `list --params`, `check-agent`) are looked for there (`harness.workdir`). Report
+    and status import no agent code, and nothing a results folder names is ever imported."""
     from harness import workdir
 
     workdir.search(os.getcwd())
