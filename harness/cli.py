@@ -216,7 +216,7 @@ def list_(
     from harness.paramdocs import show
 
     if params is not None:
-        if ":" in params:
+        if registry.class_path(params):
             import_from_working_dir()
         table = Table("key", "default", "range", "meaning", "source")
         own_first = sorted(config.params(params).items(), key=lambda item: item[0] in config.LOOP_PARAMS)
@@ -276,7 +276,7 @@ def user_agents(names: list[str]) -> dict:
     for name in names:
         if name in AGENTS:
             raise UserError(f"--agent-code {name}: a built-in agent needs no --agent-code")
-        if ":" in name:
+        if registry.class_path(name):
             import_from_working_dir()
         print(f"harness: importing user code for agent {name} (--agent-code)", file=sys.stderr)
         code[name] = registry.lookup(name)
@@ -298,6 +298,7 @@ def record(
 ) -> None:
     """Record evaluation episodes of a saved policy as a Rerun .rrd file (open it with `rerun FILE`)."""
     from harness import record as rec
+    from harness import registry
 
     if episodes <= 0:
         raise UserError(f"--episodes must be positive, got {episodes}")
@@ -313,7 +314,7 @@ def record(
     else:
         if agent is None:
             raise UserError("give --agent A, or --compare for every agent of the task")
-        summary = rec.record_run(rec.find_run(directory, agent, task, seed), n, out, episodes, code)
+        summary = rec.record_run(rec.find_run(directory, registry.canonical(agent), task, seed), n, out, episodes, code)
     size = summary.path.stat().st_size / 1e6
     console.print(f"wrote {summary.path} ({size:.1f} MB: {summary.steps} steps, {summary.frames} camera frames, "
                   f"{summary.seconds:.1f} s)", soft_wrap=True)
@@ -334,9 +335,10 @@ def report(
                                                      "folders)")] = None,
 ) -> None:
     """Tables, figures and report.md for one or more suites' results, finished or not."""
+    from harness import registry
     from harness.report import write_report
 
-    names = None if agents is None else [n.strip() for n in agents.split(",") if n.strip()]
+    names = None if agents is None else [registry.canonical(n.strip()) for n in agents.split(",") if n.strip()]
     if names == []:
         raise UserError("--agents names no agent; give a comma-separated list, e.g. sac,td3")
     target = out if out is not None else Path("reports") / directories[0].resolve().name
@@ -356,9 +358,10 @@ def seeds(
 ) -> None:
     """How many seeds A against B needs: each mean's 95% CI half-width at 3, 5, 10 and 20 seeds, and the
     seeds per arm for 80% power with Welch's test, with a bootstrap interval."""
+    from harness import registry
     from harness.seedcount import compare
 
-    for line in compare(directory, a, b, task, delta):
+    for line in compare(directory, registry.canonical(a), registry.canonical(b), task, delta):
         console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
@@ -417,6 +420,7 @@ def evaluate(
     """Play saved policies' deterministic action again, without training, from the initial states of
     their run's final evaluation on: one parquet row per episode."""
     from harness import evaluate as ev
+    from harness import registry
 
     if episodes is not None and episodes <= 0:
         raise UserError(f"--episodes must be positive, got {episodes}")
@@ -432,6 +436,8 @@ def evaluate(
         seed_ids = None if names["seeds"] is None else [int(s) for s in names["seeds"]]
     except ValueError:
         raise UserError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
+    if names["agents"] is not None:
+        names["agents"] = [registry.canonical(name) for name in names["agents"]]
     rows, without = ev.evaluate_folder(directory, episodes, names["agents"], names["tasks"], seed_ids,
                                        user_agents(agent_code))
     store.write_rows(target, rows, store.POLICY_EVAL_SCHEMA)
@@ -498,10 +504,10 @@ def check_agent(
     """Check in a minute or two that an agent keeps what docs/agents.md says every agent must: documented
     shapes, finite losses, a seed's numbers the same alone and in a group, and an exact resume; exit 1
     where one fails."""
-    from harness import conformance
+    from harness import conformance, registry
     from harness.env import TASKS
 
-    if ":" in name:
+    if registry.class_path(name):
         import_from_working_dir()
     task = task or conformance.TASK
     if task not in TASKS:

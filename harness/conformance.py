@@ -21,7 +21,7 @@ from agents import AgentSpec
 from harness import config, registry, runstate, seeding, store, verify
 from harness.env import Env
 from harness.loop import GroupSpec, Progress, train_group
-from harness.suite import run_name
+from harness.suite import spelled
 
 TASK = "reacher-easy"  # two action dimensions, so that an `[S]` where `[S, A]` is due shows
 SEEDS = [0, 1]
@@ -78,8 +78,8 @@ def configuration(name: str, spec: AgentSpec) -> dict:
 def train(root: Path, name: str, task: str, seeds: list[int], cfg: dict, stop: int | None) -> GroupSpec | str:
     """A group trained under `root` (with `stop`: stopped at its first checkpoint from that step
     on, then resumed), or what the agent's code raised."""
-    agent = run_name(name)
-    spec = GroupSpec("check", agent, task, seeds, cfg, root, base=name if agent != name else "")
+    agent, base = spelled(name)
+    spec = GroupSpec("check", agent, task, seeds, cfg, root, base=base if agent != base else "")
     reached = [0]
 
     def report(p: Progress) -> None:

@@ -14,7 +14,7 @@ import torch
 
 from agents import AGENTS, AgentSpec
 from agents.protocol import Agent
-from harness import checkpoint, config, policyfile, seeding, store
+from harness import checkpoint, config, policyfile, registry, seeding, store
 from harness.env import Env
 from harness.errors import UserError
 from harness.group import GroupSpec
@@ -39,7 +39,8 @@ def agent_of(run: Path, name: str, code: dict[str, AgentSpec]) -> AgentSpec:
     if name in AGENTS:
         return AGENTS[name]
     for given, spec in code.items():
-        if name in (given, f"{spec.cls.__module__}:{spec.cls.__qualname__}"):
+        if registry.canonical(name) in (registry.canonical(given),
+                                        registry.canonical(f"{spec.cls.__module__}:{spec.cls.__qualname__}")):
             return spec
     raise UserError(f"{run} is a run of agent {name!r}, which is not built in, and the harness imports no code a "
                     f"results folder names; if you trust that code, allow it with --agent-code {name}")

@@ -5,7 +5,11 @@ A name is one of
 - a name an installed package registers in the `harness.agents` entry point group, e.g. in its
   pyproject.toml: `[project.entry-points."harness.agents"]` then `my-sac = "my_pkg.agent:MySAC"`;
 - `module:Class`, a class in a module of your own (the command line also looks for the module
-  in its working directory).
+  in its working directory), or `module.Class`, the name its results go under.
+
+Each class has one name, `canonical`, which its results go under and every command shows: a
+built-in agent's key; the entry point's name for a class a package registers (matched by the
+`module:Class` the entry point gives); else `module.Class`. Every command takes any spelling.
 
 An agent from outside `agents/` is a class that satisfies `agents.protocol.Agent` and declares
 its hyperparameters as a class attribute `PARAMS`, a dict of `agents.params.Param` that holds
@@ -14,6 +18,7 @@ its hyperparameters as a class attribute `PARAMS`, a dict of `agents.params.Para
 
 import importlib
 import importlib.metadata
+import re
 
 from agents import AGENTS, AgentSpec
 from agents.params import Param
@@ -23,6 +28,7 @@ from harness.errors import UserError, unknown
 
 ENTRY_POINTS = "harness.agents"
 GUIDE = "see docs/agents.md"
+DOTTED = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 def entry_points() -> dict[str, importlib.metadata.EntryPoint]:
@@ -35,21 +41,33 @@ def names() -> list[str]:
     return [*AGENTS, *(name for name in entry_points() if name not in AGENTS)]
 
 
+def class_path(name: str) -> str | None:
+    """`module:Class` for a name that spells a class (`module:Class`, or `module.Class` of Python
+    names), else None: a built-in's key, an entry point's name or a variant's is none."""
+    if ":" in name:
+        return name
+    module, dot, attr = name.rpartition(".")
+    return f"{module}:{attr}" if dot and DOTTED.fullmatch(name) else None
+
+
+def canonical(name: str) -> str:
+    """The one name of the agent `name` spells (see the module's docstring), without importing any
+    code: what a results folder, a report and `harness list` call it. A name that spells no class is
+    returned as it is, for the caller to find or refuse."""
+    points = entry_points()
+    if name in AGENTS or name in points:
+        return name
+    path = class_path(name)
+    if path is None:
+        return name
+    registered = (ep.name for ep in points.values() if ep.name not in AGENTS and f"{ep.module}:{ep.attr}" == path)
+    return next(registered, path.replace(":", "."))
+
+
 def lookup(name: str) -> AgentSpec:
     """The agent `name` means, or a UserError that says in one line why there is none."""
     if name in AGENTS:
         return AGENTS[name]
-    if ":" in name:
-        module, _, attr = name.partition(":")
-        if not module or not attr:
-            raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
-        try:
-            imported = importlib.import_module(module)
-        except Exception as e:  # the module's own code runs here: any error, a SyntaxError or what it raises
-            raise UserError(f"agent {name!r}: cannot import {module}: {why(e)}") from None
-        if not hasattr(imported, attr):
-            raise UserError(f"agent {name!r}: module {module} has no {attr!r}")
-        return outside(name, getattr(imported, attr))
     points = entry_points()
     if name in points:
         try:
@@ -57,7 +75,22 @@ def lookup(name: str) -> AgentSpec:
         except Exception as e:
             raise UserError(f"agent {name!r}: cannot load its entry point {points[name].value}: {why(e)}") from None
         return outside(name, found)
-    raise unknown("agent", name, names())
+    path = class_path(name)
+    if path is None:
+        raise unknown("agent", name, names())
+    module, _, attr = path.partition(":")
+    if not module or not attr:
+        raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
+    try:
+        imported = importlib.import_module(module)
+    except Exception as e:  # the module's own code runs here: any error, a SyntaxError or what it raises
+        # `a.b` is also how a variant or a mistyped agent reads: where no module a exists, it is no class.
+        if ":" not in name and isinstance(e, ModuleNotFoundError) and f"{module}.".startswith(f"{e.name}."):
+            raise unknown("agent", name, names()) from None
+        raise UserError(f"agent {name!r}: cannot import {module}: {why(e)}") from None
+    if not hasattr(imported, attr):
+        raise UserError(f"agent {name!r}: module {module} has no {attr!r}")
+    return outside(name, getattr(imported, attr))
 
 
 def why(error: Exception) -> str:

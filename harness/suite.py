@@ -17,8 +17,10 @@ base and its values, e.g. `sac-fixed.alpha-0.01` (`.lr-0.001` added per further 
 later winning: [settings], [task.*], the variant's overrides, [agent.*], [agent.*.task.*], then
 `--steps` and `--set` on the command line.
 
-An agent named `module:Class` is a variant of that class without overrides, named `module.Class`:
-a results folder or a recording's entity path cannot hold ':'.
+An agent is named by any of its spellings and runs under its one name (`registry.canonical`): a
+class that no package registers, named `module:Class` or `module.Class`, is a variant of that
+class without overrides, named `module.Class`: a results folder or a recording's entity path
+cannot hold ':'.
 """
 
 import itertools
@@ -88,15 +90,22 @@ class Suite:
         return resolve(self.base(agent), layers)
 
 
-def run_name(agent: str) -> str:
-    """The name an agent's results go under: `module:Class` as `module.Class`, any other as itself."""
-    return agent.replace(":", ".")
+def spelled(agent: str) -> tuple[str, str]:
+    """(the name an agent's results go under, the name to build it by) for any spelling of it: a
+    class that no package registers is built by its `module:Class`."""
+    name = registry.canonical(agent)
+    return name, name if name in registry.names() else (registry.class_path(agent) or agent)
 
 
 def _adopt(agent: str, variants: dict[str, Variant]) -> str:
-    if ":" in agent:
-        variants.setdefault(run_name(agent), Variant(agent, {}))
-    return run_name(agent)
+    if agent in variants:
+        return agent
+    name, base = spelled(agent)
+    if base != name:
+        if ":" not in agent:
+            registry.lookup(agent)  # `a.b` that is no class is an unknown agent, not a module to import
+        variants.setdefault(name, Variant(base, {}))
+    return name
 
 
 def available() -> list[str]:
@@ -138,8 +147,9 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
     def add(name: str, base: object, overrides: dict, table: str) -> None:
         if not isinstance(base, str):
             raise UserError(f"{where} {table}: base must name an agent, e.g. base = \"sac-fixed\"")
-        if ":" not in base and base not in known:
+        if registry.class_path(base) is None and base not in known:
             raise unknown(f"base agent in {where} {table}:", base, known)
+        base = spelled(base)[1]
         if not NAME.fullmatch(name) or "=" in name:
             raise UserError(f"{where} {table}: the name {name!r} must be letters, digits, '-', '_' or '.' "
                             "(it names the results folder)")
@@ -169,7 +179,7 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
                             f"at most {MAX_VARIANTS:,} variants and sweep members")
         sweeps[name] = []
         for combo in itertools.product(*([(k, v) for v in vs] for k, vs in table.items())):
-            member = run_name(str(base)) + "".join(f".{k}-{value_name(v)}" for k, v in combo)
+            member = registry.canonical(str(base)) + "".join(f".{k}-{value_name(v)}" for k, v in combo)
             add(member, base, dict(combo), f"[sweep.{name}]")
             sweeps[name].append(member)
     return variants, sweeps
