@@ -6,7 +6,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness import checkpoint, lock, precision, runstate, store
+from harness import agentcode, checkpoint, lock, precision, runstate, store
 from harness.config import config_hash
 from harness.errors import UserError
 from harness.loop import GroupSpec
@@ -24,16 +24,30 @@ def config_diff(old: dict, new: dict) -> str:
     return ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys if old.get(k) != new.get(k))
 
 
+def refusal(mixed: list[tuple[Path, str, str]]) -> UserError:
+    """One line for the runs (folder, name, what changed) that hold results of another configuration."""
+    if len(mixed) == 1:
+        run, _, changed = mixed[0]
+        said = f"{run} holds results of a different configuration ({changed})"
+    else:
+        shown = "; ".join(f"{name} ({changed})" for _, name, changed in mixed[:3])
+        more = f"; and {len(mixed) - 3} more" if len(mixed) > 3 else ""
+        said = f"{len(mixed)} runs under {mixed[0][0].parents[3]} hold results of a different configuration: {shown}{more}"
+    return UserError(f"{said}; use --force to replace them or --out for a new results folder")
+
+
 def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], overrides: dict,
          root: Path, force: bool, retry_failed: bool, device: str) -> Plan:
     """Which seeds of which (agent, task) still need training; refuse to mix configurations.
 
     Done runs are skipped, and so are failed ones unless `retry_failed` (which trains only
-    those); runs another live process holds the lock of are left to it.
+    those); runs another live process holds the lock of are left to it. A run of another
+    configuration, its hyperparameters or its agent's code (`agentcode`), is refused unless `force`.
     """
     store.check_tree(Path(root) / suite.name)
-    groups, skipped = [], []
+    groups, skipped, mixed = [], [], []
     for agent in agents:
+        code = agentcode.identity(suite.base(agent))
         for task in tasks:
             # Here, where the device is known and before any hash is taken: stored configurations,
             # their hashes and the loop see fp32 or bf16, never auto.
@@ -50,10 +64,13 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
                         raise UserError(f"{e}; use --force to replace the run") from None
                     old = None
                 state = runstate.state(run)
-                if old is not None and old.get("config_hash") != config_hash(cfg) and not force:
-                    raise UserError(
-                        f"{run} holds results of a different configuration ({config_diff(old['config'], cfg)}); "
-                        "use --force to replace them or --out for a new results folder")
+                if old is not None and not force:
+                    changed = ", ".join(filter(None, (
+                        config_diff(old["config"], cfg) if old.get("config_hash") != config_hash(cfg) else "",
+                        agentcode.difference(old.get("agent_code"), code))))
+                    if changed:
+                        mixed.append((run, name, changed))
+                        continue
                 owner = lock.holder(run)
                 if owner is not None:
                     skipped.append(f"{name}: being trained by pid {owner['pid']} on {owner['host']}")
@@ -71,6 +88,8 @@ def plan(suite: Suite, seeds: list[int], agents: list[str], tasks: list[str], ov
                 groups.append(GroupSpec(suite.name, agent, task, todo, cfg, root, device,
                                         suite.base(agent) if agent != suite.base(agent) else "",
                                         suite.overrides(agent)))
+    if mixed:
+        raise refusal(mixed)
     return Plan(groups, skipped)
 
 

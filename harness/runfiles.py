@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from harness import runstate, seeding, store
+from harness import agentcode, runstate, seeding, store
 from harness.group import GroupSpec
 
 
@@ -30,6 +30,7 @@ class RunFiles:
         start = {"step": step, "time": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                  "git_commit": store.git_commit(), "machine": store.machine(),
                  "torch_threads": torch.get_num_threads()}
+        code = agentcode.identity(spec.base or spec.agent)
         for seed in spec.seeds:
             path = spec.run_dir(seed) / "config.json"
             starts = (store.read_config(path.parent) or {}).get("starts", []) if step else []
@@ -39,6 +40,7 @@ class RunFiles:
                 "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
                 # What a report needs of the agent and the task, so that it needs neither's code.
                 "soft_critic": bool(spec.agent_spec.cls.soft_value), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                "agent_code": code,
                 "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
                 "protocol": {
                     "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],

@@ -197,11 +197,13 @@ def read_json(path: Path) -> dict | None:
 
 
 # soft_critic, obs_dim and act_dim tell a report what it needs of the agent and the task without
-# their code; runs made before they were recorded lack them.
+# their code, agent_code what that code was (harness/agentcode.py); runs made before they were
+# recorded lack them.
 CONFIG_TYPES = {"suite": str, "agent": str, "base_agent": str, "overrides": dict, "task": str, "seed": int,
                 "config": dict, "config_hash": str, "starts": list, "group_seeds": list, "protocol": dict,
-                "soft_critic": bool, "obs_dim": int, "act_dim": int,
+                "soft_critic": bool, "obs_dim": int, "act_dim": int, "agent_code": dict,
                 "git_commit": str, "device": str, "versions": dict}
+AGENT_CODE_TYPES = {"class": str, "sources": dict, "package": dict}
 START_TYPES = {"step": int, "time": str, "git_commit": str, "machine": dict, "torch_threads": int}
 MACHINE_TYPES = {"host": str, "cpu": str, "cores": int}
 PROTOCOL_TYPES = {"eval_episodes": int, "eval_every": int, "eval_action": str, "eval_policy": str,
@@ -254,6 +256,9 @@ def config_problem(meta: dict) -> str | None:
             return problem
     if not all(whole(seed) for seed in meta.get("group_seeds", [])):
         return f"group_seeds must be whole numbers, got {meta['group_seeds']!r}"
+    problem = wrong_type(meta.get("agent_code") or {}, AGENT_CODE_TYPES, "agent_code.")
+    if problem is not None:
+        return problem
     return wrong_type(meta.get("protocol", {}), PROTOCOL_TYPES, "protocol.")
 
 

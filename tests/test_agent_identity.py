@@ -1,0 +1,131 @@
+"""An outside agent has one name however it is named (module:Class, module.Class, the name a package
+registers), and its runs record its code: results of other code are another configuration, which
+`run --dry-run` names and refuses to mix."""
+
+import json
+import shutil
+import sys
+
+import pandas as pd
+import pytest
+
+from conftest import cli_main
+from harness import registry, store
+
+CLASS, DOTTED, REGISTERED = "redq_sac:REDQSAC", "redq_sac.REDQSAC", "redq-sac"
+TASK = "cartpole-swingup"
+AGENT = '''from agents import sac
+
+
+class REDQSAC(sac.SAC):
+    """SAC as a package of its own registers it"""
+
+    PARAMS = sac.PARAMS
+'''
+TINY = {"eval_every": 100, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100, "hidden": 16,
+        "batch_size": 32, "value_episodes": 1, "precision": "fp32"}
+
+
+def run_args(agents: str, out) -> list[str]:
+    sets = [arg for key, value in TINY.items() for arg in ("--set", f"{key}={value}")]
+    return ["run", "--suite", "smoke", "--agents", agents, "--tasks", TASK, "--seeds", "1", "--steps", "200",
+            *sets, "--workers", "1", "--out", str(out)]
+
+
+def install(folder, monkeypatch) -> None:
+    """The agent's module and an installed package's metadata that registers it, in `folder`: the
+    working directory and on sys.path, the module imported afresh."""
+    (folder / "redq_sac.py").write_text(AGENT)
+    dist = folder / "redq_pkg-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: redq-pkg\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINTS}]\n{REGISTERED} = {CLASS}\n")
+    monkeypatch.syspath_prepend(str(folder))
+    monkeypatch.chdir(folder)
+    monkeypatch.delitem(sys.modules, "redq_sac", raising=False)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """The agent named module:Class, and sac, trained 200 steps by `harness run`; tests copy it."""
+    out = tmp_path_factory.mktemp("identity")
+    with pytest.MonkeyPatch.context() as mp:
+        install(tmp_path_factory.mktemp("redq"), mp)
+        assert cli_main(mp, *run_args(f"{CLASS},sac", out)) == 0
+    return out
+
+
+@pytest.fixture
+def package(tmp_path, monkeypatch):
+    """The same package, installed for one test, which may edit its code."""
+    folder = tmp_path / "redq"
+    folder.mkdir()
+    install(folder, monkeypatch)
+    return folder
+
+
+def copied(trained, tmp_path):
+    out = tmp_path / "results"
+    shutil.copytree(trained, out)
+    return out
+
+
+def test_every_spelling_is_one_agent_in_every_command(trained, package, tmp_path, monkeypatch, capsys):
+    out = copied(trained, tmp_path)
+    smoke = out / "smoke"
+    assert sorted(p.name for p in (smoke / "runs").iterdir()) == [f"agent={REGISTERED}", "agent=sac"]
+    assert registry.canonical(CLASS) == registry.canonical(DOTTED) == REGISTERED
+    capsys.readouterr()
+    for name in (CLASS, DOTTED, REGISTERED):
+        assert cli_main(monkeypatch, *run_args(name, out), "--dry-run") == 0
+        said = capsys.readouterr().out
+        assert "0 run groups to train, 1 run skipped" in said and f"skip {REGISTERED}/{TASK}/seed=0: done" in said
+        assert cli_main(monkeypatch, "record", str(smoke), "--agent", name, "--task", TASK, "--agent-code", name,
+                        "--out", str(tmp_path / "played.rrd")) == 0
+        assert cli_main(monkeypatch, "report", str(smoke), "--agents", name, "--out", str(tmp_path / "report"),
+                        "--reps", "20") == 0
+        assert set(pd.read_csv(tmp_path / "report" / "tables" / "runs.csv")["agent"]) == {REGISTERED}
+        assert cli_main(monkeypatch, "list", "--params", name) == 0
+    assert cli_main(monkeypatch, "status", str(smoke)) == 0
+    assert f"{REGISTERED} " in capsys.readouterr().out
+
+
+def test_a_run_records_the_code_of_its_agent(trained):
+    outside = store.read_config(store.run_dir(trained, "smoke", REGISTERED, TASK, 0))["agent_code"]
+    builtin = store.read_config(store.run_dir(trained, "smoke", "sac", TASK, 0))["agent_code"]
+    assert outside["class"] == CLASS and outside["package"] == {"name": "redq-pkg", "version": "0.1"}
+    assert builtin["class"] == "agents.sac:SAC" and "package" not in builtin
+    assert set(outside["sources"]) == {"redq_sac", *builtin["sources"]}
+    assert {"agents.sac", "agents.nets", "agents.lanes"} <= set(builtin["sources"])
+    assert all(len(digest) == 64 for digest in outside["sources"].values())
+
+
+def test_changed_agent_code_is_another_configuration(trained, package, tmp_path, monkeypatch, capsys):
+    out = copied(trained, tmp_path)
+    with (package / "redq_sac.py").open("a") as f:
+        f.write("\n    eval_action = 'tanh of the mean, edited'\n")
+    assert cli_main(monkeypatch, *run_args(CLASS, out), "--dry-run") == 2
+    err = capsys.readouterr().err
+    run = store.run_dir(out, "smoke", REGISTERED, TASK, 0)
+    assert err.startswith(f"harness: error: {run} holds results of a different configuration (agent code: "
+                          "redq_sac changed (sha256 ") and err.count("\n") == 1
+    assert "--force" in err and "Traceback" not in err
+    assert cli_main(monkeypatch, *run_args(REGISTERED, out), "--dry-run", "--force") == 0
+    assert "1 run group to train, 0 runs skipped" in capsys.readouterr().out  # to replace its results
+
+
+def test_runs_that_recorded_no_code_load_and_are_refused_as_unknown_code(trained, package, tmp_path, monkeypatch,
+                                                                        capsys):
+    out = copied(trained, tmp_path)
+    smoke = out / "smoke"
+    path = store.run_dir(out, "smoke", "sac", TASK, 0) / "config.json"
+    meta = json.loads(path.read_text())
+    meta.pop("agent_code", None)
+    path.write_text(json.dumps(meta))
+    assert cli_main(monkeypatch, "status", str(smoke)) == 0
+    assert cli_main(monkeypatch, "report", str(smoke), "--out", str(tmp_path / "report"), "--reps", "20") == 0
+    assert cli_main(monkeypatch, "export", str(smoke), str(tmp_path / "export")) == 0
+    capsys.readouterr()
+    assert cli_main(monkeypatch, *run_args("sac", out), "--dry-run") == 2
+    err = capsys.readouterr().err
+    assert "holds results of a different configuration (agent code: not recorded" in err and "--force" in err
