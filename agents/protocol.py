@@ -32,11 +32,13 @@ class Agent(Protocol):
         that evaluations score."""
 
     def q_value(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """The critic's Q(obs, act), `[S]`: evaluations set it beside the return it predicts."""
+        """The critic's one estimate of Q(obs, act), `[S]`: evaluations set it beside the return it
+        predicts. An agent of several critics says which reduction it is (SAC: their minimum)."""
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """One learning step on a replay batch (`obs`, `action`, `reward`, `next_obs`, `not_done`,
-        each `[S, B, ...]`); returns metrics `[S]` by name, which train.parquet keeps as episode means."""
+        """One learning step on a replay batch of B transitions per seed: `obs` and `next_obs`
+        `[S, B, obs]`, `action` `[S, B, A]`, `reward` and `not_done` `[S, B]`; returns metrics `[S]` by
+        name, which train.parquet keeps as episode means."""
 
     def parts(self) -> dict[str, object]:
         """Everything a checkpoint must hold to resume exactly: modules, optimizers, tensors and lists

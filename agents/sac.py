@@ -71,7 +71,7 @@ class SAC(ActorCriticLanes):
         self.cfg, self.device, self.act_dim = cfg, device, act_dim
         self.generators = noise
         self.actor = Actor(init, obs_dim, act_dim, cfg).to(device)
-        self.critic = TwinQ(init, obs_dim, act_dim, cfg["hidden"], cfg["depth"]).to(device)
+        self.critic = self.make_critic(init, obs_dim, act_dim).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.full((len(init),), math.log(cfg["alpha"]), device=device,
                                     requires_grad=cfg["learn_alpha"])
@@ -79,6 +79,13 @@ class SAC(ActorCriticLanes):
         self.actor_opt = adam(self.actor.parameters(), cfg["lr"])
         self.critic_opt = adam(self.critic.parameters(), cfg["lr"])
         self.alpha_opt = adam([self.log_alpha], cfg["lr"]) if cfg["learn_alpha"] else None
+
+    def make_critic(self, init: list[torch.Generator], obs_dim: int, act_dim: int) -> torch.nn.Module:
+        """The critic, a module from `[S, B, obs]` and `[S, B, A]` to Q values `[N, S, B]` of N critics
+        per seed, their weights drawn from `init`: SAC's twin critics (N = 2). The hook a subclass
+        replaces them by (an ensemble, other networks); SAC takes the minimum over the N in `target`,
+        in its actor's loss and in `q_value`, and a subclass overrides those that should differ."""
+        return TwinQ(init, obs_dim, act_dim, self.cfg["hidden"], self.cfg["depth"])
 
     @classmethod
     def check_params(cls, cfg: dict) -> str | None:
