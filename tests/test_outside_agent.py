@@ -16,6 +16,7 @@ from harness.loop import GroupSpec, train_group
 EXAMPLES = ROOT / "docs" / "examples"
 NAME = "my_sac:ScaledEntropySAC"
 RUN_NAME = "my_sac.ScaledEntropySAC"  # its results folder's name
+STARTER = "ensemble_sac:EnsembleSAC"  # the starter to copy, docs/examples/ensemble_sac.py
 TASK = "cartpole-swingup"
 TINY = {"steps": 400, "eval_every": 200, "eval_episodes": 1, "episode_steps": 100, "init_steps": 100,
         "hidden": 32, "batch_size": 32, "value_episodes": 1, "precision": "fp32"}
@@ -45,6 +46,26 @@ def examples_importable(monkeypatch):
 
 def test_the_doc_shows_the_example_that_is_tested():
     assert f"```python\n{(EXAMPLES / 'my_sac.py').read_text()}```" in (ROOT / "docs" / "agents.md").read_text()
+
+
+def test_the_doc_shows_the_starter_that_is_tested():
+    assert f"```python\n{(EXAMPLES / 'ensemble_sac.py').read_text()}```" in (ROOT / "docs" / "agents.md").read_text()
+
+
+def test_the_starter_trains_through_the_command_line_with_its_own_critic(tmp_path, monkeypatch):
+    from harness import policy
+
+    monkeypatch.chdir(EXAMPLES)
+    small = {**TINY, "eval_every": 100, "hidden": 16, "n_q": 3, "m_q": 2, "record": "false"}
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", STARTER, "--tasks", TASK, "--seeds", "2",
+                    "--steps", "300", *sets(small), "--workers", "1", "--out", str(tmp_path)) == 0
+    for seed in (0, 1):
+        run = store.run_dir(tmp_path, "smoke", "ensemble_sac.EnsembleSAC", TASK, seed)
+        evals = pd.read_parquet(run / "evals.parquet")
+        assert sorted(evals["step"].unique()) == [0, 100, 200, 300] and evals["q_initial"].notna().all()
+        assert store.read_json(run / "status.json")["state"] == "done"
+    agent, step = policy.load(run, code={STARTER: registry.lookup(STARTER)})
+    assert step == 300 and agent.critic.n_q == agent.critic_target.n_q == 3  # its make_critic's, not SAC's twins
 
 
 def test_it_trains_through_the_command_line_into_the_usual_layout(results):
