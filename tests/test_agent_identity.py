@@ -11,6 +11,7 @@ import pytest
 
 from conftest import cli_main
 from harness import registry, store
+from harness.suite import spelled
 
 CLASS, DOTTED, REGISTERED = "redq_sac:REDQSAC", "redq_sac.REDQSAC", "redq-sac"
 TASK = "cartpole-swingup"
@@ -86,6 +87,8 @@ def test_every_spelling_is_one_agent_in_every_command(trained, package, tmp_path
                         "--reps", "20") == 0
         assert set(pd.read_csv(tmp_path / "report" / "tables" / "runs.csv")["agent"]) == {REGISTERED}
         assert cli_main(monkeypatch, "list", "--params", name) == 0
+        assert spelled(name) == (REGISTERED, REGISTERED)  # how check-agent names and builds it
+        assert registry.lookup(name).cls is registry.lookup(CLASS).cls
     assert cli_main(monkeypatch, "status", str(smoke)) == 0
     assert f"{REGISTERED} " in capsys.readouterr().out
 
@@ -129,3 +132,15 @@ def test_runs_that_recorded_no_code_load_and_are_refused_as_unknown_code(trained
     assert cli_main(monkeypatch, *run_args("sac", out), "--dry-run") == 2
     err = capsys.readouterr().err
     assert "holds results of a different configuration (agent code: not recorded" in err and "--force" in err
+
+
+def test_every_run_of_another_configuration_is_named_in_one_line(tmp_path):
+    from harness.planning import refusal
+
+    changed = "agent code: agents.sac changed"
+    mixed = [(store.run_dir(tmp_path, "smoke", "sac", TASK, s), f"sac/{TASK}/seed={s}", changed) for s in range(5)]
+    said = str(refusal(mixed))
+    assert said.startswith(f"5 runs under {tmp_path / 'smoke'} hold results of a different configuration: "
+                           f"sac/{TASK}/seed=0 ({changed}); sac/{TASK}/seed=1 ({changed}); ")
+    assert said.endswith("; and 2 more; use --force to replace them or --out for a new results folder")
+    assert "\n" not in said
