@@ -144,3 +144,12 @@ def test_every_run_of_another_configuration_is_named_in_one_line(tmp_path):
                            f"sac/{TASK}/seed=0 ({changed}); sac/{TASK}/seed=1 ({changed}); ")
     assert said.endswith("; and 2 more; use --force to replace them or --out for a new results folder")
     assert "\n" not in said
+
+
+@pytest.mark.parametrize("code, said", [
+    ("x", "agent_code must be dict, got 'x'"),
+    ({"sources": [["agents.sac"]]}, "agent_code.sources must be dict, got [['agents.sac']]"),
+    ({"class": 1}, "agent_code.class must be str, got 1"),
+])
+def test_agent_code_that_the_harness_does_not_write_is_refused(code, said):
+    assert store.config_problem({"config": {}, "agent_code": code}) == said
