@@ -11,7 +11,6 @@ import pytest
 
 from conftest import cli_main
 from harness import registry, store
-from harness.suite import spelled
 
 CLASS, DOTTED, REGISTERED = "redq_sac:REDQSAC", "redq_sac.REDQSAC", "redq-sac"
 TASK = "cartpole-swingup"
@@ -72,6 +71,8 @@ def copied(trained, tmp_path):
 
 
 def test_every_spelling_is_one_agent_in_every_command(trained, package, tmp_path, monkeypatch, capsys):
+    from harness.suite import spelled
+
     out = copied(trained, tmp_path)
     smoke = out / "smoke"
     assert sorted(p.name for p in (smoke / "runs").iterdir()) == [f"agent={REGISTERED}", "agent=sac"]
