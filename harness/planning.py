@@ -26,12 +26,16 @@ def config_diff(old: dict, new: dict) -> str:
 
 def refusal(mixed: list[tuple[Path, str, str]]) -> UserError:
     """One line for the runs (folder, name, what changed) that hold results of another configuration."""
+    changes = {changed for _, _, changed in mixed}
+    more = f"; and {len(mixed) - 3} more" if len(mixed) > 3 else ""
     if len(mixed) == 1:
         run, _, changed = mixed[0]
         said = f"{run} holds results of a different configuration ({changed})"
+    elif len(changes) == 1:  # one change said once: a results folder of an older harness
+        said = (f"{len(mixed)} runs under {mixed[0][0].parents[3]} hold results of a different configuration "
+                f"({changes.pop()}): {', '.join(name for _, name, _ in mixed[:3])}{more}")
     else:
         shown = "; ".join(f"{name} ({changed})" for _, name, changed in mixed[:3])
-        more = f"; and {len(mixed) - 3} more" if len(mixed) > 3 else ""
         said = f"{len(mixed)} runs under {mixed[0][0].parents[3]} hold results of a different configuration: {shown}{more}"
     return UserError(f"{said}; use --force to replace them or --out for a new results folder")
 

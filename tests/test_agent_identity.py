@@ -138,13 +138,17 @@ def test_runs_that_recorded_no_code_load_and_are_refused_as_unknown_code(trained
 def test_every_run_of_another_configuration_is_named_in_one_line(tmp_path):
     from harness.planning import refusal
 
-    changed = "agent code: agents.sac changed"
-    mixed = [(store.run_dir(tmp_path, "smoke", "sac", TASK, s), f"sac/{TASK}/seed={s}", changed) for s in range(5)]
-    said = str(refusal(mixed))
-    assert said.startswith(f"5 runs under {tmp_path / 'smoke'} hold results of a different configuration: "
-                           f"sac/{TASK}/seed=0 ({changed}); sac/{TASK}/seed=1 ({changed}); ")
-    assert said.endswith("; and 2 more; use --force to replace them or --out for a new results folder")
-    assert "\n" not in said
+    def runs(changes: list[str]) -> list[tuple]:
+        return [(store.run_dir(tmp_path, "smoke", "sac", TASK, s), f"sac/{TASK}/seed={s}", changed)
+                for s, changed in enumerate(changes)]
+
+    force = "; use --force to replace them or --out for a new results folder"
+    said = str(refusal(runs(["lr: 0.0003 -> 0.001", "agent code: agents.sac changed"])))
+    assert said == (f"2 runs under {tmp_path / 'smoke'} hold results of a different configuration: sac/{TASK}/seed=0 "
+                    f"(lr: 0.0003 -> 0.001); sac/{TASK}/seed=1 (agent code: agents.sac changed){force}")
+    said = str(refusal(runs(["agent code: not recorded"] * 5)))
+    assert said == (f"5 runs under {tmp_path / 'smoke'} hold results of a different configuration (agent code: not "
+                    f"recorded): sac/{TASK}/seed=0, sac/{TASK}/seed=1, sac/{TASK}/seed=2; and 2 more{force}")
 
 
 @pytest.mark.parametrize("code, said", [
