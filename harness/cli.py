@@ -79,6 +79,15 @@ def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> 
     return names
 
 
+def parse_pair(text: str) -> tuple[str, str]:
+    """`--pair A:B` as (A, B): two agents as the report names them, which hold no ':'."""
+    parts = [p.strip() for p in text.split(":")]
+    if len(parts) != 2 or not all(parts):
+        raise UserError(f"--pair takes A:B, two agents as the report names them (module.Class for module:Class), "
+                        f"got {text!r}")
+    return parts[0], parts[1]
+
+
 def import_from_working_dir() -> None:
     """Let a `module:Class` the user names find its module in the working directory, as `python -m`
     would; appended, so that it never shadows an installed package. Only for names the user gives
@@ -332,6 +341,11 @@ def report(
     reps: Annotated[int, typer.Option(help="bootstrap resamples")] = 2000,
     agents: Annotated[str | None, typer.Option(help="comma-separated agents to report (default: all in the "
                                                      "folders)")] = None,
+    baseline: Annotated[str | None, typer.Option(help="the agent every other is compared with in the probability "
+                                                      "of improvement (default: sac, where the report has it)")] = None,
+    pair: Annotated[list[str], typer.Option(help="A:B, a pair to compare instead, P(A > B); repeatable")] = [],
+    plot_train: Annotated[list[str], typer.Option(help="a train.parquet column to draw over steps per agent and "
+                                                       "task, e.g. critic_loss; repeatable")] = [],
 ) -> None:
     """Tables, figures and report.md for one or more suites' results, finished or not."""
     from harness.report import write_report
@@ -339,9 +353,12 @@ def report(
     names = None if agents is None else [n.strip() for n in agents.split(",") if n.strip()]
     if names == []:
         raise UserError("--agents names no agent; give a comma-separated list, e.g. sac,td3")
+    if baseline is not None and pair:
+        raise UserError("give --baseline or --pair, not both: the pairs named are the pairs compared")
+    pairs = [parse_pair(p) for p in pair]
     target = out if out is not None else Path("reports") / directories[0].resolve().name
     path = write_report(directories, target, band=band, per_seed=per_seed, seed=seed, reps=reps, ylim=ylim,
-                        agents=names)
+                        agents=names, baseline=baseline, pairs=pairs or None, plot_train=plot_train)
     console.print(f"report in {path}")
 
 

@@ -575,3 +575,75 @@ def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
                                                                      ("final", "ddpg"))])
     text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200))
     assert "The table makes 3 comparisons (2 pairs, 2 budgets; a pair appears at a budget only where both" in text
+
+
+def compared(out: Path, table: str) -> set[tuple[str, str]]:
+    pairs = pd.read_csv(out / "tables" / f"{table}.csv")
+    return set(zip(pairs["agent"], pairs["other"]))
+
+
+@pytest.mark.parametrize("args, pairs", [
+    ([], {("sac", "td3")}),  # sac, where the report has it
+    (["--baseline", "td3"], {("td3", "sac")}),
+    (["--pair", "td3:sac", "--pair", "sac:td3"], {("td3", "sac"), ("sac", "td3")}),
+])
+def test_the_baseline_and_the_pairs_compared_are_the_users_to_name(suite, tmp_path, monkeypatch, args, pairs):
+    out = tmp_path / "report"
+    assert cli_main(monkeypatch, "report", str(suite), "--out", str(out), "--reps", "20", *args) == 0
+    assert compared(out, "probability_of_improvement") == compared(out, "pairs") == pairs
+
+
+@pytest.mark.parametrize("args, said", [
+    (["--baseline", "ppo"], "--baseline: no agent ppo in this report (agents: sac, td3)"),
+    (["--pair", "sac:ppo"], "--pair sac:ppo: no agent ppo in this report"),
+    (["--pair", "sac:sac"], "--pair sac:sac compares an agent with itself"),
+    (["--pair", "sac"], "--pair takes A:B"),
+    (["--pair", "sac:td3", "--pair", "sac:td3"], "--pair sac:td3 is given more than once"),
+    (["--baseline", "td3", "--pair", "sac:td3"], "give --baseline or --pair, not both"),
+])
+def test_a_baseline_or_pair_the_report_cannot_compare_is_one_line(suite, tmp_path, monkeypatch, capsys, args, said):
+    assert cli_main(monkeypatch, "report", str(suite), "--out", str(tmp_path / "report"), *args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"harness: error: {said}") and err.count("\n") == 1
+    assert not (tmp_path / "report").exists()
+
+
+def test_aggregates_pool_only_the_tasks_every_agent_has_and_say_so(suite, tmp_path):
+    import shutil
+
+    results = tmp_path / SUITE
+    shutil.copytree(suite, results)
+    shutil.rmtree(results / "runs" / "agent=td3" / "task=reacher-easy")
+    out = tmp_path / "report"
+    text = report.write_report(results, out, reps=20).read_text()
+    agg = pd.read_csv(out / "tables" / "aggregates.csv")
+    assert set(agg["n_tasks"]) == {1}  # sac's reacher-easy is left out: td3 has none
+    sac = agg[(agg["budget"] == "final") & (agg["agent"] == "sac") & (agg["metric"] == "mean")].iloc[0]
+    assert sac["value"] == pytest.approx(np.mean([800.5, 810.5, 820.5, 900.5]) / 1000)  # cartpole-swingup alone
+    note = "Pooled over the 1 task every agent has (cartpole-swingup); left out: reacher-easy."
+    assert text.count(note) == 3  # the aggregates, the sample efficiency curve and the performance profile
+
+
+def test_agents_that_share_no_task_each_pool_their_own():
+    from harness.report.pooling import shared_tasks
+
+    scores = pd.DataFrame({"agent": ["sac", "sac", "td3"], "task": ["cartpole-swingup", "walker-run", "cheetah-run"],
+                           "return": [1.0, 2.0, 3.0]})
+    pooled = shared_tasks(scores)
+    assert pooled.scores.equals(scores)
+    assert pooled.note == ("The agents share no task, so each pools its own tasks (sac: cartpole-swingup, walker-run; "
+                           "td3: cheetah-run).")
+    assert shared_tasks(scores[scores["agent"] == "sac"]).note == ""
+
+
+def test_any_train_column_is_drawn_over_steps(suite, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "report"
+    assert cli_main(monkeypatch, "report", str(suite), "--out", str(out), "--reps", "20",
+                    "--plot-train", "alpha", "--plot-train", "steps_per_s") == 0
+    text = (out / "report.md").read_text()
+    assert "## Training metrics" in text and "### alpha" in text and "### steps_per_s" in text
+    assert (out / "figures" / "train_alpha.png").is_file() and (out / "figures" / "train_steps_per_s.svg").is_file()
+    assert cli_main(monkeypatch, "report", str(suite), "--out", str(out), "--plot-train", "spread") == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error: --plot-train: no values of 'spread' in the runs' train.parquet (columns "
+                          "with values: return, length, alpha, entropy, steps_per_s)") and err.count("\n") == 1

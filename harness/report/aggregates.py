@@ -7,6 +7,7 @@ from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import md_table, md_text
+from harness.report.pooling import shared_tasks
 from harness.report.scores import rng_for, side_by_side, snapshots, task_scores
 
 POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootstrap: at 5 seeds a side a percentile "
@@ -55,8 +56,9 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.
     return pd.DataFrame(rows, columns=cols)
 
 
-def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[str]:
-    """The section's markdown: one table of aggregates per budget, then the probabilities of improvement."""
+def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int, pooled: str = "") -> list[str]:
+    """The section's markdown: one table of aggregates per budget, then the probabilities of improvement;
+    `pooled` says which tasks the aggregates pool where not every task of every agent (`pooling`)."""
     out = ["## Aggregates across tasks", "",
            "On return / 1000, by rliable's definitions: the mean and the median across tasks are of the per-task "
            "mean scores, IQM and the optimality gap pool every run of every task. 95% percentile CIs from a "
@@ -66,6 +68,8 @@ def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[str]:
            "covered about 0.89 and the median's 0.86 in simulation (`tests/test_stats.py`). Optimality gap: "
            "mean of max(0, 1 − score), lower is better. A budget row appears only where every task of that "
            "agent reached the budget.", ""]
+    if pooled:
+        out += [md_text(pooled), ""]
     metrics = list(stats.AGGREGATES)
     for label, g in agg.groupby("budget", sort=False):
         rows = []
@@ -96,7 +100,8 @@ def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int) -> list[str]:
 def section(ctx: Context) -> list[str]:
     if ctx.final.empty:
         return []
-    agg = aggregate_table(ctx.final, ctx.seed, ctx.reps)
+    pooled = shared_tasks(ctx.final)
+    agg = aggregate_table(pooled.scores, ctx.seed, ctx.reps)
     poi = improvement_table(ctx.final, ctx.pairs)
     ctx.tables |= {"aggregates": agg, "probability_of_improvement": poi}
-    return lines(agg, poi, ctx.reps)
+    return lines(agg, poi, ctx.reps, pooled.note)

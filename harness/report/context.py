@@ -10,6 +10,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from harness import reference
+from harness.errors import UserError
 from harness.report.builtin import ordered
 from harness.report.merge import Arms, Sweep, published_for_arms, sweeps
 from harness.report.protocol import shared_protocol
@@ -37,6 +38,7 @@ class Context:
     per_seed: bool
     seed: int
     reps: int
+    plot_train: list[str] = field(default_factory=list)  # train.parquet columns to draw (`train_columns`)
     tables: dict[str, pd.DataFrame] = field(default_factory=dict)
 
     def figure(self, fig: Figure, name: str) -> str:
@@ -44,24 +46,54 @@ class Context:
         return save(fig, self.folder / "figures", name)
 
 
-def comparisons(agents: Iterable[str], renamed: Arms) -> list[tuple[str, str]]:
-    """The pairs the probability of improvement compares: `sac` against every other agent, and the
-    arms an agent was split into by configuration (see `merge.arms`) against each other, each pair once."""
+# The agent the others are compared with where `--baseline` names none, when a report has it: the
+# committed reports compare against it.
+BASELINE = "sac"
+
+
+def comparisons(agents: Iterable[str], renamed: Arms, baseline: str | None = None,
+                named: list[tuple[str, str]] | None = None) -> list[tuple[str, str]]:
+    """The pairs the probability of improvement compares. `named` pairs where given, exactly those;
+    otherwise `baseline` (default `BASELINE` where present) against every other agent, and the arms an
+    agent was split into by configuration (see `merge.arms`) against each other, each pair once."""
+    if named:
+        return list(named)
     names = ordered(agents)
-    pairs = [("sac", other) for other in names if other != "sac"] if "sac" in names else []
+    base = baseline or (BASELINE if BASELINE in names else None)
+    pairs = [(base, other) for other in names if other != base] if base in names else []
     for _, members in renamed.values():
         present = [a for a in members if a in names]
-        pairs += [(a, b) for i, a in enumerate(present) for b in present[i + 1:]]
+        pairs += [(a, b) for i, a in enumerate(present) for b in present[i + 1:] if (a, b) not in pairs]
     return pairs
 
 
+def check_comparisons(agents: Iterable[str], baseline: str | None, named: list[tuple[str, str]] | None) -> None:
+    """A UserError where `--baseline` or a `--pair` names an agent the report does not hold (`agents`,
+    named as the report names them, arms included), a pair of one agent with itself, or a pair twice."""
+    present = ordered(agents)
+    wanted = ([("--baseline", baseline)] if baseline else []) + [
+        (f"--pair {a}:{b}", name) for a, b in named or [] for name in (a, b)]
+    for option, name in wanted:
+        if name not in present:
+            raise UserError(f"{option}: no agent {name} in this report (agents: {', '.join(present)})")
+    for a, b in named or []:
+        if a == b:
+            raise UserError(f"--pair {a}:{b} compares an agent with itself")
+    if named and len(set(named)) != len(named):
+        twice = next(p for p in named if named.count(p) > 1)
+        raise UserError(f"--pair {twice[0]}:{twice[1]} is given more than once")
+
+
 def context(folder: Path, directories: list[Path], runs: pd.DataFrame, rows: dict[str, pd.DataFrame],
-            renamed: Arms, band: str, per_seed: bool, seed: int, reps: int, ylim: str) -> Context:
-    """The context of merged runs (`merge.merge`) for a report written into `folder`."""
+            renamed: Arms, band: str, per_seed: bool, seed: int, reps: int, ylim: str, baseline: str | None = None,
+            named: list[tuple[str, str]] | None = None, plot_train: list[str] | None = None) -> Context:
+    """The context of merged runs (`merge.merge`) for a report written into `folder`; `baseline` and
+    `named` pairs as `comparisons` takes them."""
     swept = sweeps(runs)
     scores = seed_scores(rows["evals"])
     final = done_only(scores, runs)
     return Context(folder, directories, runs, rows["evals"], rows["train"], rows["values"], renamed, swept,
                    published_for_arms(reference.load(), renamed), scores, final,
-                   comparisons(final["agent"].unique(), renamed),
-                   Style(palette(runs["agent"], swept), band, ylim, shared_protocol(runs)), per_seed, seed, reps)
+                   comparisons(final["agent"].unique(), renamed, baseline, named),
+                   Style(palette(runs["agent"], swept), band, ylim, shared_protocol(runs)), per_seed, seed, reps,
+                   plot_train or [])

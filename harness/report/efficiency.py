@@ -6,7 +6,8 @@ from matplotlib.figure import Figure
 from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
-from harness.report.markdown import image
+from harness.report.markdown import image, md_text
+from harness.report.pooling import mark, shared_tasks
 from harness.report.scores import rng_for, task_scores
 from harness.report.style import Style, agent_entries, finish_axis, legend, one_axes
 
@@ -42,7 +43,10 @@ def sample_efficiency_figure(scores: pd.DataFrame, seed: int, reps: int, style: 
 def section(ctx: Context) -> list[str]:
     if ctx.evals.empty:
         return []
-    efficiency = ctx.figure(sample_efficiency_figure(ctx.scores, ctx.seed, ctx.reps, ctx.style), "sample_efficiency")
-    return ["### Sample efficiency", "", image(efficiency, "IQM against steps"), "",
+    pooled = shared_tasks(ctx.scores)
+    fig = sample_efficiency_figure(pooled.scores, ctx.seed, ctx.reps, ctx.style)
+    mark(fig, pooled.note)
+    return ["### Sample efficiency", "", image(ctx.figure(fig, "sample_efficiency"), "IQM against steps"), "",
             "IQM of return / 1000 at each step where all of an agent's tasks were evaluated; band: 95% "
-            f"percentile interval of a stratified bootstrap ({ctx.reps:,} resamples), as in the aggregates.", ""]
+            f"percentile interval of a stratified bootstrap ({ctx.reps:,} resamples), as in the aggregates."
+            + (f" {md_text(pooled.note)}" if pooled.note else ""), ""]

@@ -8,7 +8,8 @@ from matplotlib.lines import Line2D
 from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
-from harness.report.markdown import image
+from harness.report.markdown import image, md_text
+from harness.report.pooling import mark, shared_tasks
 from harness.report.scores import at_final, rng_for, task_scores
 from harness.report.style import Style, figure_text, legend, one_axes
 
@@ -40,7 +41,10 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
 def section(ctx: Context) -> list[str]:
     if ctx.final.empty:
         return []
-    profile = ctx.figure(profile_figure(at_final(ctx.final), ctx.seed, ctx.reps, ctx.style), "performance_profile")
-    return ["### Performance profile", "", image(profile, "performance profile"), "",
+    pooled = shared_tasks(ctx.final)
+    fig = profile_figure(at_final(pooled.scores), ctx.seed, ctx.reps, ctx.style)
+    mark(fig, pooled.note)
+    return ["### Performance profile", "", image(ctx.figure(fig, "performance_profile"), "performance profile"), "",
             "Fraction of runs (averaged over tasks) whose final score exceeds τ; band: 95% percentile interval "
-            f"of a stratified bootstrap ({ctx.reps:,} resamples).", ""]
+            f"of a stratified bootstrap ({ctx.reps:,} resamples)."
+            + (f" {md_text(pooled.note)}" if pooled.note else ""), ""]
