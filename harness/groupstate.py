@@ -99,8 +99,10 @@ def check_saved(group: "RunGroup", saved: dict) -> None:
             and f["step"] <= step and isinstance(f.get("reason"), str) for lane, f in failed.items()):
         raise ValueError(f"failed must map seed lanes 0..{n - 1} to a step up to {step} and a reason")
     for lane, seed in enumerate(group.spec.seeds):
-        for kind, schema in group.files.schemas.items():
-            check_rows(saved[kind][lane], kind, schema, group.spec, seed, step)
+        for kind in group.files.schemas:
+            rows = saved[kind][lane]
+            listed = rows if isinstance(rows, list) and all(isinstance(r, dict) for r in rows) else []
+            check_rows(rows, kind, group.files.schema(kind, listed), group.spec, seed, step)
         train, episodes = saved["train"][lane], saved["episodes"][lane]
         ended = train[-1]["step"] if train else 0
         if lane not in failed and ended != step:

@@ -57,13 +57,14 @@ class EpisodeStats:
     def means(self) -> dict[str, torch.Tensor]:
         return {key: self.sums[key] / self.counts[key].clamp(min=1) for key in self.sums}
 
-    def row(self, k: int, means: dict[str, torch.Tensor]) -> dict:
-        """Seed k's episode as train.parquet keeps it; a metric without updates in it is left out."""
+    def row(self, k: int, means: dict[str, torch.Tensor], column: Callable[[str], str]) -> dict:
+        """Seed k's episode as train.parquet keeps it, each metric in its `column`; a metric without
+        updates in it is left out."""
         row = {"return": float(self.ret[k]), "length": int(self.length[k]),
                "steps_per_s": float(self.length[k] / max(time.perf_counter() - self.start[k], 1e-9))}
         for key in self.sums:
             if self.counts[key][k] > 0:
-                row[key] = float(means[key][k])
+                row[column(key)] = float(means[key][k])
         return row
 
 
@@ -195,7 +196,8 @@ class RunGroup:
                 continue
             self.files.rows["train"][k].append({
                 "agent": spec.agent, "task": spec.task, "seed": spec.seeds[k], "step": self.step,
-                "episode": self.episodes[k], **self.stats.row(k, means), "wall_time_s": self.wall_time()})
+                "episode": self.episodes[k], **self.stats.row(k, means, self.files.column),
+                "wall_time_s": self.wall_time()})
             self.episodes[k] += 1
 
     def check_divergence(self, metrics: dict[str, torch.Tensor]) -> None:

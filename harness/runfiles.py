@@ -6,9 +6,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import torch
 
 from harness import runstate, seeding, store
+from harness.suite import run_name
 from harness.group import GroupSpec
 
 
@@ -22,6 +24,23 @@ class RunFiles:
         self.schemas = {"evals": store.EVAL_SCHEMA, "train": store.train_schema(spec.agent_spec.cls.train_metrics),
                         "values": store.VALUE_SCHEMA}
         self.rows: dict[str, list[list[dict]]] = {kind: [[] for _ in spec.seeds] for kind in self.schemas}
+
+    def column(self, metric: str) -> str:
+        """The train.parquet column of a metric the agent's `update` returns: its own name where the
+        agent declares it (`train_metrics`), else one named after the agent (`store.own_column`): the
+        agent's name as run folders spell it, a variant's that of the agent it is a variant of."""
+        if metric in self.spec.agent_spec.cls.train_metrics:
+            return metric
+        return store.own_column(run_name(self.spec.base or self.spec.agent), metric)
+
+    def schema(self, kind: str, rows: list[dict]) -> pa.Schema:
+        """The schema of one seed's `kind` rows: train.parquet's also has a column for each metric of the
+        agent's own that the rows hold (`column`)."""
+        if kind != "train":
+            return self.schemas[kind]
+        fixed = set(self.schemas["train"].names)
+        own = tuple(sorted({key for row in rows for key in row if isinstance(key, str)} - fixed))
+        return store.train_schema(self.spec.agent_spec.cls.train_metrics, own)
 
     def write_configs(self, step: int) -> None:
         """config.json per seed, (re)started at `step`; `starts` keeps every (re)start's step, commit
@@ -59,8 +78,8 @@ class RunFiles:
         `progress`, `stop` or `finish`); a failed seed (`failed`: lane -> step and reason) keeps its failure."""
         for k, seed in enumerate(self.spec.seeds):
             run = self.spec.run_dir(seed)
-            for kind, schema in self.schemas.items():
-                store.write_rows(run / f"{kind}.parquet", self.rows[kind][k], schema)
+            for kind in self.schemas:
+                store.write_rows(run / f"{kind}.parquet", self.rows[kind][k], self.schema(kind, self.rows[kind][k]))
             evals = self.rows["evals"][k]
             last = [r["return"] for r in evals if r["step"] == evals[-1]["step"]] if evals else []
             last_eval = float(np.mean(last)) if last else None

@@ -75,11 +75,19 @@ TRAIN_TAIL = [
 COMMON_METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "q")
 
 
-def train_schema(metrics: tuple[str, ...]) -> pa.Schema:
+def train_schema(metrics: tuple[str, ...], own: tuple[str, ...] = ()) -> pa.Schema:
     """train.parquet's columns for an agent that logs `metrics`: between the harness's own columns,
-    COMMON_METRICS and then the agent's other metrics, each a float."""
-    names = dict.fromkeys(COMMON_METRICS + metrics)
+    COMMON_METRICS, then the agent's other declared metrics, then the `own` columns of the metrics it
+    logs undeclared (`own_column`), each a float."""
+    names = dict.fromkeys(COMMON_METRICS + metrics + own)
     return pa.schema(TRAIN_HEAD + [(name, pa.float64()) for name in names] + TRAIN_TAIL)
+
+
+def own_column(agent: str, metric: str) -> str:
+    """The train.parquet column of a metric an agent's `update` returns beyond its `train_metrics`:
+    named after the agent, `<agent>/<metric>`, so that one agent's own metric never reads as
+    another's of the same name, nor as a declared one."""
+    return f"{agent}/{metric}"
 
 
 TRAIN_SCHEMA = train_schema(())  # reads every run's train.parquet (an agent's other metrics left out)
@@ -538,15 +546,19 @@ def schema_problem(table: pa.Table, schema: pa.Schema) -> str | None:
     return None
 
 
-def read_rows(path: Path, schema: pa.Schema, max_rows: int | None = None) -> pd.DataFrame:
-    """A parquet file's rows in exactly `schema`'s columns and types; a ValueError naming the file
-    where it is refused (see `untrusted`), unreadable, not of the schema (`schema_problem`) or of
-    more than `max_rows` rows."""
+def read_rows(path: Path, schema: pa.Schema, max_rows: int | None = None, numbers: bool = False) -> pd.DataFrame:
+    """A parquet file's rows in exactly `schema`'s columns and types, and with `numbers` every other
+    column of numbers it holds, as floats after them; a ValueError naming the file where it is refused
+    (see `untrusted`), unreadable, not of the schema (`schema_problem`) or of more than `max_rows` rows."""
     try:
         table = untrusted.load_parquet(path)
         problem = schema_problem(table, schema)
         if max_rows is not None and table.num_rows > max_rows:
             problem = f"{table.num_rows:,} rows, more than the {max_rows:,} read from one run's file"
+        if numbers and not problem:
+            schema = pa.schema([*schema, *(pa.field(f.name, pa.float64()) for f in table.schema
+                                           if f.name not in schema.names
+                                           and (pa.types.is_integer(f.type) or pa.types.is_floating(f.type)))])
         rows = None if problem else table.select(schema.names).cast(schema).to_pandas()
     except (OSError, pa.ArrowException) as e:  # an integer too wide for int64 fails the cast
         raise ValueError(f"{path}: unreadable parquet ({str(e).splitlines()[0]})") from None
@@ -556,7 +568,9 @@ def read_rows(path: Path, schema: pa.Schema, max_rows: int | None = None) -> pd.
 
 
 def load(root: Path, kind: str = "evals") -> pd.DataFrame:
-    """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame.
+    """Every run's `evals` (or `train`, `values`) rows under a suite folder, as one DataFrame. Training
+    rows hold, beside `TRAIN_SCHEMA`'s columns, every other column of numbers a run's train.parquet
+    has (an agent's other declared metrics and its own, `own_column`), empty in the rows of runs without it.
 
     A file that cannot be read, is not of its schema or holds more than MAX_ROWS rows (`read_rows`),
     or holds another run's rows or values no run writes, is left out with a one-line warning naming
@@ -569,7 +583,7 @@ def load(root: Path, kind: str = "evals") -> pd.DataFrame:
         if not path.exists():
             continue
         try:
-            frame = read_rows(path, schema, MAX_ROWS)
+            frame = read_rows(path, schema, MAX_ROWS, numbers=kind == "train")
         except ValueError as e:
             warnings.warn(f"{e}; left out", stacklevel=2)
             continue

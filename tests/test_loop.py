@@ -45,6 +45,39 @@ def test_train_parquet_keeps_every_metric_the_agent_declares(tmp_path, monkeypat
     assert list(store.read_rows(path, store.TRAIN_SCHEMA).columns) == store.TRAIN_SCHEMA.names  # as reports read it
 
 
+OWN_METRICS = '''from agents import sac
+
+
+class Spread(sac.SAC):
+    """SAC that also logs scalars of its own, undeclared"""
+
+    PARAMS = sac.PARAMS
+
+    def update(self, batch):
+        metrics = super().update(batch)
+        return {**metrics, "half_q": metrics["q"] / 2, "return": metrics["q"]}
+'''
+
+
+def test_an_agents_own_metrics_land_in_columns_named_after_it_and_survive_a_resume(tmp_path, monkeypatch):
+    (tmp_path / "own_metrics.py").write_text(OWN_METRICS)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    s = suite.load("smoke")
+    agent = s.adopt("own_metrics:Spread")
+    spec = GroupSpec("smoke", agent, TASK, [0], s.config(agent, TASK, TINY), tmp_path / "results", base=s.base(agent))
+    assert not train_group(spec, lambda p: None, should_stop=lambda: True)  # stopped after its first episode
+    assert train_group(spec, lambda p: None)
+    train = pd.read_parquet(spec.run_dir(0) / "train.parquet")
+    half, own_return = f"{agent}/half_q", f"{agent}/return"
+    assert list(train.columns)[-4:] == [half, own_return, "steps_per_s", "wall_time_s"]
+    learned = train.dropna(subset=["q"])
+    assert len(learned) == 3 and (learned[half] == learned["q"] / 2).all()
+    assert (learned[own_return] == learned["q"]).all()
+    assert (train["return"] != train[own_return]).all()  # the episode's return is the harness's, not the agent's
+    read = store.load(tmp_path / "results" / "smoke", "train")  # as reports read it
+    pd.testing.assert_series_equal(read[half], train[half])
+
+
 @pytest.mark.parametrize("name", AGENTS)
 def test_every_built_in_agent_writes_the_train_schema_that_reads_every_run(name):
     # One schema reads every run's training rows, the committed ones among them; an agent that logs
