@@ -10,7 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness import store, suite
+from conftest import cli_main
+from harness import seeding, store, suite
+from harness.env import Env
 from harness.loop import GroupSpec, train_group
 
 SETTINGS = {"eval_every": 4000, "eval_episodes": 3, "episode_steps": 200, "init_steps": 1000,
@@ -31,3 +33,38 @@ def test_agent_learns_cartpole_balance(tmp_path, agent, steps, threshold):
     assert final - start >= 30.0
     train = pd.concat([pd.read_parquet(p) for p in (tmp_path / "learn").rglob("train.parquet")])
     assert np.isfinite(train["critic_loss"].dropna()).all()
+
+
+# How far above a random policy the smoke suite's sac must end, in return of the maximum 200. When
+# set, on seeds 0 and 1: sac about 196 at the final evaluation, uniform-random actions about 113.
+SMOKE_MARGIN = 50.0
+
+
+def random_returns(task: str, seeds: list[int], cfg: dict, episodes: int = 10) -> np.ndarray:
+    """Uniform-random actions' returns on each seed's evaluation environment, as evaluations draw it."""
+    returns = []
+    for seed in seeds:
+        env = Env(task, seeding.env_random(seed, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
+        actions = np.random.default_rng(seed)
+        for _ in range(episodes):
+            env.reset()
+            total, done = 0.0, False
+            while not done:
+                step = env.step(actions.uniform(-1, 1, env.act_dim))
+                total, done = total + step.reward, step.last
+            returns.append(total)
+    return np.array(returns)
+
+
+@pytest.mark.slow
+def test_the_smoke_suite_shows_sac_above_a_random_policy_in_its_report(tmp_path, monkeypatch):
+    s = suite.load("smoke")
+    [task] = s.tasks
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--out", str(tmp_path / "results")) == 0
+    out = tmp_path / "report"
+    assert cli_main(monkeypatch, "report", str(tmp_path / "results" / "smoke"), "--out", str(out), "--reps", "50") == 0
+    perf = pd.read_csv(out / "tables" / "performance.csv")
+    sac = perf[(perf["budget"] == "final") & (perf["agent"] == "sac") & (perf["task"] == task)].iloc[0]
+    random = random_returns(task, list(range(s.seeds)), s.config("sac", task)).mean()
+    assert sac["step"] == s.config("sac", task)["steps"]
+    assert sac["mean"] >= random + SMOKE_MARGIN, f"sac {sac['mean']:.1f}, random {random:.1f}"
