@@ -15,7 +15,8 @@ class Agent(Protocol):
     # True where the critic learns a soft value (future entropy bonuses included): the agent is
     # then also a `SoftCritic`, and the loop measures the soft return that critic predicts.
     soft_value: ClassVar[bool]
-    # The names of `update`'s metrics that train.parquet keeps, as means over each training episode.
+    # The names of `update`'s metrics that train.parquet keeps under those names, as means over each
+    # training episode; any other metric it returns is kept as `<agent>/<metric>` (`store.own_column`).
     train_metrics: ClassVar[tuple[str, ...]]
     # The action evaluations score, `act(obs, explore=False)`, in words: config.json's protocol says
     # "deterministic: " and these ("tanh of the mean").

@@ -98,6 +98,15 @@ def test_it_records_from_its_policy_file_and_reports(results, monkeypatch, tmp_p
     assert RUN_NAME in report and (tmp_path / "report" / "figures" / "temperature_entropy.png").exists()
 
 
+def test_the_report_takes_it_as_the_baseline_of_every_other_agent(results, tiny_run, monkeypatch, tmp_path):
+    out = tmp_path / "report"
+    assert cli_main(monkeypatch, "report", str(results), str(tiny_run[0] / "smoke"), "--baseline", RUN_NAME,
+                    "--out", str(out), "--reps", "20") == 0
+    for table in ("probability_of_improvement", "pairs"):
+        compared = pd.read_csv(out / "tables" / f"{table}.csv")
+        assert set(zip(compared["agent"], compared["other"])) == {(RUN_NAME, "sac"), (RUN_NAME, "td3")}
+
+
 def test_a_suite_file_names_it_and_builds_variants_of_it(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text(f'agents = ["sac", "{NAME}"]\ntasks = ["{TASK}"]\n'
