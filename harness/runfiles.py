@@ -10,8 +10,8 @@ import pyarrow as pa
 import torch
 
 from harness import runstate, seeding, store
-from harness.suite import run_name
 from harness.group import GroupSpec
+from harness.suite import run_name
 
 
 class RunFiles:

@@ -90,7 +90,7 @@ def own_column(agent: str, metric: str) -> str:
     return f"{agent}/{metric}"
 
 
-TRAIN_SCHEMA = train_schema(())  # reads every run's train.parquet (an agent's other metrics left out)
+TRAIN_SCHEMA = train_schema(())  # the columns every run's train.parquet has (`load` reads the rest beside them)
 # `harness evaluate`: episodes of saved policies played again, after training.
 POLICY_EVAL_SCHEMA = pa.schema(KEYS + [
     ("step", pa.int64()),                 # the step the policy was saved at
