@@ -45,7 +45,8 @@ def test_pyarrow_and_pandas_read_the_committed_runs_without_the_harness(at_root)
     names = run(recipes()[1])
     table, evals = names["table"], names["evals"]
     assert table.num_rows == len(evals) == 100 * 11 * 10  # 100 runs, 11 evaluations of 10 episodes
-    assert str(table.schema.field("seed").type) == "int64" and set(evals["agent"]) == {"sac", "sac-fixed", "td3", "ddpg"}
+    assert str(table.schema.field("seed").type) == "int64"
+    assert set(evals["agent"]) == {"sac", "sac-fixed", "td3", "ddpg"}
 
 
 def test_a_recording_is_read_as_arrow_tables_of_its_series(at_root):
