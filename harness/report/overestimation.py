@@ -12,7 +12,7 @@ from harness.report.builtin import ordered, soft_value
 from harness.report.context import Context
 from harness.report.markdown import image, md_text
 from harness.report.scores import seed_scores
-from harness.report.style import Style, agent_entries, emphasised, figure_text, finish_axis, legend, panels
+from harness.report.style import Style, agent_entries, figure_text, finish_axis, legend, panels
 
 
 def soft_critics(runs: pd.DataFrame) -> set[str]:
@@ -41,7 +41,7 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
                           style: Style) -> Figure | None:
     """Each critic against the return it is trained to predict, on the policy it evaluates (as in the
     TD3 paper's Figure 1), the baseline drawn heavy and alone with its band where many agents share an
-    axes (`emphasised`): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
+    axes (`Style.emphasised`): a soft critic's Q(s0, a0 ~ pi) against the Monte Carlo soft return of the
     stochastic policy (values.parquet), a plain critic's Q(s0, pi(s0)) against the discounted return
     of the deterministic policy (evals.parquet). Soft and plain values are on separate rows."""
     soft = seed_scores(values, ("q_initial", "soft_return"))
@@ -53,7 +53,7 @@ def overestimation_figure(scores: pd.DataFrame, values: pd.DataFrame, soft_agent
         return None
     tasks = sorted(set(scores["task"]) | set(soft["task"]))
     grid = panels(len(tasks), rows=len(rows))
-    heavy = emphasised(set(soft["agent"]) | set(plain["agent"]))
+    heavy = style.emphasised(set(soft["agent"]) | set(plain["agent"]))
     agents = []
     lone: set[str] = set()
     for r, (data, target, label) in enumerate(rows):
@@ -89,7 +89,7 @@ def section(ctx: Context) -> list[str]:
     over = overestimation_figure(scores, values, soft_agents, ctx.style)
     if not over:
         return []
-    heavy = emphasised(set(values["agent"]) | set(scores.loc[~scores["agent"].isin(soft_agents), "agent"]))
+    heavy = ctx.style.emphasised(set(values["agent"]) | set(scores.loc[~scores["agent"].isin(soft_agents), "agent"]))
     missing = sorted(a for a in scores["agent"].unique() if a in soft_agents and a not in set(values["agent"]))
     soft_text = ("Soft critics (SAC; the top row): Q(s0, a0) at a sampled first action against the soft "
                  "return Σ γ^t r_t − α Σ_{t≥1} γ^t log π(a_t|s_t) of the stochastic policy, from the extra "

@@ -9,8 +9,9 @@ from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import image, md_text
+from harness.report.pooling import mark, shared_tasks
 from harness.report.scores import MAX_RETURN, at_final, rng_for, task_scores
-from harness.report.style import Style, emphasised, figure_text, legend, one_axes
+from harness.report.style import Style, figure_text, legend, one_axes
 
 TAU_STEP = 0.05  # the profile's τ axis ends at a multiple of this, one past the best run
 
@@ -18,14 +19,14 @@ TAU_STEP = 0.05  # the profile's τ axis ends at a multiple of this, one past th
 def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> Figure:
     """The whole distribution of final scores, which a single aggregate number hides. τ runs from 0
     to just past the best run, where every curve has reached 0; with more than MANY agents only the
-    baseline keeps its band (`emphasised`), so that the lines stay readable."""
+    baseline keeps its band (`Style.emphasised`), so that the lines stay readable."""
     best = float(values["return"].max()) / MAX_RETURN if len(values) else 1.0
     top = min(1.0, max(TAU_STEP, np.ceil(best / TAU_STEP + 1) * TAU_STEP))
     taus = np.linspace(0.0, top, 101)
     fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
     agents = ordered(values["agent"].unique())
-    heavy = emphasised(agents)
+    heavy = style.emphasised(agents)
     entries = []
     for agent in agents:
         per_task = task_scores(values, agent)
@@ -52,11 +53,14 @@ def profile_figure(values: pd.DataFrame, seed: int, reps: int, style: Style) -> 
 def section(ctx: Context) -> list[str]:
     if ctx.final.empty:
         return []
-    final = at_final(ctx.final)
-    profile = ctx.figure(profile_figure(final, ctx.seed, ctx.reps, ctx.style), "performance_profile")
-    heavy = emphasised(final["agent"].unique())
-    return ["### Performance profile", "", image(profile, "performance profile"), "",
+    pooled = shared_tasks(ctx.final)
+    final = at_final(pooled.scores)
+    fig = profile_figure(final, ctx.seed, ctx.reps, ctx.style)
+    mark(fig, pooled.note)
+    heavy = ctx.style.emphasised(final["agent"].unique())
+    return ["### Performance profile", "", image(ctx.figure(fig, "performance_profile"), "performance profile"), "",
             "Fraction of runs (averaged over tasks) whose final score exceeds τ, with τ up to just past the best "
             f"run; band: 95% percentile interval of a stratified bootstrap ({ctx.reps:,} resamples)"
             + (f", drawn for {md_text(heavy)} alone (the thick line) so that {final['agent'].nunique()} agents stay "
-               "readable" if heavy else "") + ".", ""]
+               "readable" if heavy else "") + "."
+            + (f" {md_text(pooled.note)}" if pooled.note else ""), ""]

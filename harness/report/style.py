@@ -29,7 +29,6 @@ SOURCE_MARKERS = {"SimBa repo": "o", "SimbaV2 repo": "s", "TD-MPC2 repo": "^", "
                   "rl_with_resets": "v", "SpinningUp (LQNew)": "P", "DreamerV3 scores": "X"}
 OTHER_MARKER = "*"
 PUBLISHED_COLOR = "0.3"  # a published number that stands for several arms of one agent, drawn once
-BASELINE = "sac"  # the agent the others are held against (`context.comparisons`)
 MANY = 3  # more agents than this on one axes: only the baseline keeps its band
 YLIMS = ("task", "fixed")
 FIXED_YLIM = (-25.0, 1025.0)  # DMC's 0–1000, with a margin so that a line at 0 or 1000 stays visible
@@ -47,6 +46,7 @@ class Style:
     ylim: str
     protocol: dict[str, str]
     labels: dict[str, str] = field(default_factory=dict)  # what a figure calls an agent (`labels.labels`)
+    baseline: str | None = None  # the agent the others are compared with (`context.comparisons`)
 
     def color(self, agent: str) -> str:
         return self.colors[agent]
@@ -55,17 +55,16 @@ class Style:
         """The agent as a figure names it, ready to draw."""
         return figure_text(self.labels.get(agent, agent))
 
+    def emphasised(self, agents: Iterable[str]) -> str | None:
+        """The agent a crowded axes (more than MANY agents) draws heavy and with its band, the others
+        light and without: the baseline where it is among them."""
+        agents = list(agents)
+        return self.baseline if len(agents) > MANY and self.baseline in agents else None
+
 
 def source_marker(source: str) -> str:
     """A published source's marker, fixed by its label, so that a source looks the same in every report."""
     return SOURCE_MARKERS.get(source, OTHER_MARKER)
-
-
-def emphasised(agents: Iterable[str]) -> str | None:
-    """The agent a crowded axes (more than MANY agents) draws heavy and with its band, the others
-    light and without: the baseline where it is among them."""
-    agents = list(agents)
-    return BASELINE if len(agents) > MANY and BASELINE in agents else None
 
 
 def palette(agents: Iterable[str], sweeps: dict[tuple[str, ...], dict[str, float]] | None = None) -> dict[str, str]:
@@ -233,5 +232,5 @@ def one_axes(fig: Figure, ax: Axes) -> Panels:
 
 
 def agent_entries(agents: Iterable[str], style: Style, heavy: str | None = None) -> list[Entry]:
-    """A key entry per agent, by its label; `heavy` (see `emphasised`) drawn as its lines are."""
+    """A key entry per agent, by its label; `heavy` (see `Style.emphasised`) drawn as its lines are."""
     return [(Line2D([], [], color=style.color(a), lw=3 if a == heavy else 2), style.label(a)) for a in agents]
