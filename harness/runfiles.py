@@ -11,7 +11,7 @@ import torch
 
 from harness import agentcode, runstate, seeding, store
 from harness.group import GroupSpec
-from harness.suite import run_name
+from harness.registry import canonical
 
 
 class RunFiles:
@@ -21,6 +21,7 @@ class RunFiles:
     def __init__(self, spec: GroupSpec, config_hash: str, obs_dim: int, act_dim: int, value_protocol: str) -> None:
         self.spec, self.hash = spec, config_hash
         self.obs_dim, self.act_dim, self.value_protocol = obs_dim, act_dim, value_protocol
+        self.owner = canonical(spec.base or spec.agent)  # whose name an own metric's column takes
         self.schemas = {"evals": store.EVAL_SCHEMA, "train": store.train_schema(spec.agent_spec.cls.train_metrics),
                         "values": store.VALUE_SCHEMA}
         self.rows: dict[str, list[list[dict]]] = {kind: [[] for _ in spec.seeds] for kind in self.schemas}
@@ -31,7 +32,7 @@ class RunFiles:
         agent's name as run folders spell it, a variant's that of the agent it is a variant of."""
         if metric in self.spec.agent_spec.cls.train_metrics:
             return metric
-        return store.own_column(run_name(self.spec.base or self.spec.agent), metric)
+        return store.own_column(self.owner, metric)
 
     def schema(self, kind: str, rows: list[dict]) -> pa.Schema:
         """The schema of one seed's `kind` rows: train.parquet's also has a column for each metric of the

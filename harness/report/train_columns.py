@@ -6,7 +6,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from harness.errors import UserError
-from harness.report.bands import band_name, bandless_note, curve, one_seed
+from harness.report.bands import band_name, bandless_note, curve, few_seeds
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import file_name, image, md_text
@@ -47,8 +47,8 @@ def column_figure(train: pd.DataFrame, column: str, style: Style) -> Figure:
             b = curve(binned(t[t["agent"] == agent], column), column, style.band)
             if b.empty:
                 continue
-            if one_seed(b, style.band):
-                lone.add(figure_text(f"{agent} on {task}"))
+            if few_seeds(b, style.band):
+                lone.add(f"{style.label(agent)} on {figure_text(task)}")
             ax.plot(b["step"], b["mean"], color=style.color(agent), lw=1.8)
             ax.fill_between(b["step"], b["lo"], b["hi"], color=style.color(agent), alpha=0.2, lw=0)
         finish_axis(ax, figure_text(task), figure_text(column))
