@@ -58,7 +58,7 @@ def ours(task: str, seeds: int, steps: int, precision: str, root: Path) -> dict:
 
 def peer(name: str, task: str, steps: int) -> dict:
     """Steps/s of SB3's or SBX's SAC through shimmy's dm_control wrapper, with our settings."""
-    from harness.env import split_task, suite  # first: it sets MUJOCO_GL before shimmy imports dm_control
+    from harness.dmc import split_task, suite  # first: it sets MUJOCO_GL before shimmy imports dm_control
 
     try:
         import gymnasium as gym
@@ -72,7 +72,7 @@ def peer(name: str, task: str, steps: int) -> dict:
 
     domain, task_name = split_task(task)
     env = gym.wrappers.FlattenObservation(
-        DmControlCompatibilityV0(suite.load(domain, task_name, task_kwargs={"random": 0})))
+        DmControlCompatibilityV0(suite().load(domain, task_name, task_kwargs={"random": 0})))
     device = {} if name == "sbx" else {"device": "cpu"}
     model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=INIT + steps,
                 learning_starts=INIT - PEER_WARMUP, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,

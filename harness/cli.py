@@ -64,14 +64,19 @@ def parse_sets(sets: list[str]) -> dict:
     return out
 
 
-def pick(kind: str, given: str | None, valid: list[str], allowed: list[str]) -> list[str]:
+def pick(kind: str, given: str | None, valid: list[str], allowed: list[str] | None) -> list[str]:
+    """The comma-separated names `given` (None: `valid`), each once and in `allowed` (tasks, None:
+    each one `env.check_task` knows)."""
     if given is None:
         return valid
     names = [n.strip() for n in given.split(",") if n.strip()]
     if not names:
         raise UserError(f"--{kind}s names no {kind}; give a comma-separated list, e.g. {','.join(valid[:2])}")
     for n in names:
-        if n not in allowed:
+        if allowed is None:
+            from harness.env import check_task
+            check_task(n)
+        elif n not in allowed:
             raise unknown(kind, n, allowed)
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
@@ -112,7 +117,7 @@ def run(
     seed_list: Annotated[str | None, typer.Option(help="explicit seeds, e.g. 0,3,7")] = None,
     agents: Annotated[str | None, typer.Option(help="comma-separated agents (default: the suite's); an agent of "
                                                     "your own as module:Class, see docs/agents.md")] = None,
-    tasks: Annotated[str | None, typer.Option(help="comma-separated tasks (any DMC domain-task)")] = None,
+    tasks: Annotated[str | None, typer.Option(help="comma-separated tasks (any DMC domain-task, or gym:<id>)")] = None,
     steps: Annotated[int | None, typer.Option(help="environment steps per run, overriding the suite")] = None,
     set_: Annotated[list[str], typer.Option("--set", help="key=value hyperparameter override, repeatable")] = [],
     out: Annotated[str, typer.Option(help="results root; the suite's results go to OUT/<suite>/")] = "results",
@@ -130,7 +135,6 @@ def run(
     """Train every (agent, task, seed) of a suite that is not done yet; resumable."""
     from harness import planning, registry, runner, scheduler
     from harness import suite as suites
-    from harness.env import TASKS
 
     if not out.strip():  # Path("") would be the working directory
         raise UserError("--out is empty; give a results folder, e.g. --out results")
@@ -141,7 +145,7 @@ def run(
     if agents is not None:
         agents = ",".join(s.adopt(name.strip()) for name in agents.split(","))
     agent_names = pick("agent", agents, s.agents, [*registry.names(), *s.variants])
-    task_names = pick("task", tasks, s.tasks, TASKS)
+    task_names = pick("task", tasks, s.tasks, None)
     overrides = parse_sets(set_)
     if steps is not None:
         overrides["steps"] = steps
@@ -212,7 +216,7 @@ def list_(
     """Suites, agents with their hyperparameters, and tasks."""
     from harness import config, registry
     from harness import suite as suites
-    from harness.env import TASKS
+    from harness.dmc import tasks as dmc_tasks
     from harness.paramdocs import show
 
     if params is not None:
@@ -239,8 +243,9 @@ def list_(
                       soft_wrap=True)
     console.print(f"  and the loop's {', '.join(config.LOOP_PARAMS)}; "
                   "`harness list --params AGENT` gives each key's range, meaning and source", soft_wrap=True)
-    console.print("[bold]tasks[/bold] (any DeepMind Control domain-task)")
-    console.print("  " + ", ".join(TASKS))
+    console.print("[bold]tasks[/bold] (any DeepMind Control domain-task, or gym:<id> of any Gymnasium "
+                  "environment with Box spaces, e.g. gym:HalfCheetah-v5; docs/environments.md)")
+    console.print("  " + ", ".join(dmc_tasks()))
 
 
 @app.command()
@@ -499,13 +504,11 @@ def check_agent(
     shapes, finite losses, a seed's numbers the same alone and in a group, and an exact resume; exit 1
     where one fails."""
     from harness import conformance
-    from harness.env import TASKS
+    from harness.env import check_task
 
     if ":" in name:
         import_from_working_dir()
-    task = task or conformance.TASK
-    if task not in TASKS:
-        raise unknown("task", task, TASKS)
+    task = check_task(task or conformance.TASK)
     import torch
 
     torch.set_num_threads(1)  # as a worker of `run` trains
@@ -531,7 +534,7 @@ def bench(
 ) -> None:
     """Environment steps/s of our SAC groups against Stable-Baselines3's and SBX's SAC, one core each."""
     from harness import bench as b
-    from harness.env import split_task
+    from harness.dmc import split_task
 
     split_task(task)
     try:

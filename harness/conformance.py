@@ -19,7 +19,7 @@ import torch
 
 from agents import AgentSpec
 from harness import config, registry, runstate, seeding, store, verify
-from harness.env import Env
+from harness.env import make
 from harness.loop import GroupSpec, Progress, train_group
 from harness.suite import run_name
 
@@ -171,7 +171,7 @@ def call(what: str, method: Callable, *args: object) -> object:
 def shapes(spec: AgentSpec, cfg: dict, task: str) -> Result:
     """The agent's members called as the harness calls them, on random inputs of the task's sizes
     (its env is built for those sizes only)."""
-    env = Env(task, seeding.env_random(0, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
+    env = make(task, 0, "eval_env", cfg["episode_steps"], cfg["action_repeat"])
     s, b, o, a = len(SEEDS), cfg["batch_size"], env.obs_dim, env.act_dim
     cpu = torch.device("cpu")
     g = torch.Generator().manual_seed(0)

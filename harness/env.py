@@ -1,25 +1,20 @@
-"""DeepMind Control tasks as flat float32 vectors, with time limits as truncations.
+"""The environment interface the loop, evaluation, recording and report use, and the one place that
+turns a task's name into an environment of its backend (docs/environments.md).
 
-The harness counts its own episode steps and gives dm_control an infinite time limit, so that
-the end of an episode by time is a *truncation* (the state is not terminal; targets bootstrap
-through it), while a task's own termination (discount 0) is terminal.
+A task is named `domain-task` (a DeepMind Control task, `harness.dmc`) or `gym:<id>` (a Gymnasium
+environment, `harness.gymenv`). Agents act in [-1, 1]; an environment maps their actions onto its
+own bounds. The harness counts each episode's control steps itself, so that the end of an episode
+by time is a *truncation* (targets bootstrap through it) and only the task's own end is *terminal*.
 """
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
-from harness import gl
-from harness.errors import unknown
+from harness.errors import UserError
 
-# Importing this module imports dm_control, setting MUJOCO_GL first unless the user set it (see
-# harness.gl): the one harness module whose import changes the process's state, and so that of
-# every module that imports it (loop, policy, record, suite). It stays at import because TASKS,
-# which every suite and command line check reads, is dm_control's list.
-suite = gl.import_suite()
-
-TASKS = sorted(f"{d}-{t}" for d, t in suite.ALL_TASKS)
+GYM_PREFIX = "gym:"
 
 
 @dataclass
@@ -34,59 +29,78 @@ class Step:
         return self.terminal or self.truncated
 
 
-def split_task(task: str) -> tuple[str, str]:
-    """'cartpole-swingup' -> ('cartpole', 'swingup'); domains use underscores, never hyphens."""
-    if task not in TASKS:
-        raise unknown("task", task, TASKS)
-    domain, name = task.split("-", 1)
-    return domain, name
+class Env(ABC):
+    """One task's episodes as flat float32 observations and actions in [-1, 1].
 
+    A backend sets `task`, `obs_dim`, `act_dim`, `low` and `high` (the task's own action bounds),
+    `control_timestep` (simulated seconds of one control step) and implements `_reset`,
+    `_control_step`, `rng_state` and `set_rng_state`; `episode_steps` (the time limit, in control
+    steps), `action_repeat` and `t` (control steps into the episode) are kept here; `check` and
+    `seeded` are how `check_task` and `make` reach the backend. `mujoco`,
+    `render` and `return_scale` are optional capabilities: a backend without them keeps these.
+    """
 
-class Env:
-    """One dm_control task; actions in [-1, 1] are mapped onto the task's own bounds."""
+    # Whether episodes can end before the time limit, at different steps for the seeds of a group,
+    # which then truncates them where a checkpoint is due (`RunGroup.collect`).
+    ends_early: bool
+    task: str
+    obs_dim: int
+    act_dim: int
+    low: np.ndarray
+    high: np.ndarray
+    control_timestep: float
 
-    def __init__(self, task: str, random: int | np.random.RandomState, episode_steps: int = 1000,
-                 action_repeat: int = 1) -> None:
-        """`random` seeds the task's initial states: an int, or a RandomState from `harness.seeding`."""
-        domain, name = split_task(task)
-        self.dm = suite.load(domain, name, task_kwargs={"random": random, "time_limit": float("inf")})
-        self.task = task
+    def __init__(self, episode_steps: int, action_repeat: int) -> None:
         self.episode_steps, self.action_repeat = episode_steps, action_repeat
-        self.keys = list(self.dm.observation_spec())
-        spec = self.dm.action_spec()
-        self.low, self.high = spec.minimum.astype(np.float64), spec.maximum.astype(np.float64)
-        self.act_dim = int(spec.shape[0])
-        self.obs_dim = sum(int(np.prod(s.shape)) for s in self.dm.observation_spec().values())
         self.t = 0
 
-    @property
-    def physics(self):
-        return self.dm.physics
+    @classmethod
+    @abstractmethod
+    def check(cls, task: str) -> None:
+        """Raise a UserError where this backend has no task `task`, or cannot make it here."""
 
-    def _flat(self, observation: dict) -> np.ndarray:
-        return np.concatenate([np.asarray(observation[k], dtype=np.float32).reshape(-1) for k in self.keys])
+    @classmethod
+    @abstractmethod
+    def seeded(cls, task: str, seed: int, purpose: str, episode_steps: int, action_repeat: int) -> "Env":
+        """The task with its initial states drawn from the stream (seed, purpose) of `harness.seeding`."""
+
+    @abstractmethod
+    def _reset(self) -> np.ndarray:
+        """A new episode's first observation."""
+
+    @abstractmethod
+    def _control_step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
+        """One control step of an action in the task's bounds: (observation, reward, episode over, terminal)."""
+
+    @abstractmethod
+    def rng_state(self) -> list:
+        """State of the random generator the task draws its initial states from: at an episode
+        boundary it is all the env holds. Plain types and tensors only, so checkpoints load with
+        `torch.load(weights_only=True)`."""
+
+    @abstractmethod
+    def set_rng_state(self, state: list) -> None:
+        """Take back a state of `rng_state`."""
 
     def reset(self) -> np.ndarray:
         self.t = 0
-        return self._flat(self.dm.reset().observation)
+        return self._reset()
 
     def step(self, action: np.ndarray) -> Step:
-        """Apply `action` for `action_repeat` control steps, summing their rewards."""
+        """Apply `action` (in [-1, 1]) for `action_repeat` control steps, summing their rewards."""
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (self.act_dim,) or not np.all(np.abs(action) <= 1.0):
             raise ValueError(f"{self.task}: action must have shape ({self.act_dim},) within [-1, 1], got {action}")
         scaled = self.low + (action + 1.0) * 0.5 * (self.high - self.low)
-        reward, terminal = 0.0, False
+        reward, terminal, over = 0.0, False, False
         for _ in range(self.action_repeat):
-            ts = self.dm.step(scaled)
-            reward += ts.reward or 0.0
+            obs, r, over, terminal = self._control_step(scaled)
+            reward += r
             self.t += 1
-            if ts.last():
-                terminal = ts.discount == 0.0
+            if over:
                 break
-        # dm_control resets after any last step; only a zero discount makes it terminal.
-        truncated = not terminal and (ts.last() or self.t >= self.episode_steps)
-        return Step(self._flat(ts.observation), reward, terminal, truncated)
+        truncated = not terminal and (over or self.t >= self.episode_steps)
+        return Step(obs, reward, terminal, truncated)
 
     def idle(self) -> bool:
         """Let a step's time pass without simulating (a diverged seed keeps its place in its group's
@@ -94,14 +108,48 @@ class Env:
         self.t += self.action_repeat
         return self.t >= self.episode_steps
 
-    def rng_state(self) -> list:
-        """State of the task's random generator: at an episode boundary it is all the env holds.
+    def mujoco(self) -> tuple | None:
+        """(mujoco.MjModel, mujoco.MjData) of the simulation the episodes play in, for a recording's
+        3D scene; None where the task is not simulated by MuJoCo."""
+        return None
 
-        Plain types and a tensor only, so checkpoints load with `torch.load(weights_only=True)`.
-        """
-        name, keys, pos, has_gauss, cached = self.dm.task.random.get_state()
-        return [name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)]
+    def render(self, height: int, width: int) -> np.ndarray:
+        """An RGB camera frame `[height, width, 3]` of the current state; raises where it cannot."""
+        raise RuntimeError(f"{self.task} renders no camera frames")
 
-    def set_rng_state(self, state: list) -> None:
-        name, keys, pos, has_gauss, cached = state
-        self.dm.task.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+    def return_scale(self) -> tuple[float, float] | None:
+        """(lowest, highest) return an episode can have, for a report's normalisation; None where
+        the task's returns are unbounded (normalise by a published reference instead)."""
+        return None
+
+
+def backend(task: str) -> type[Env]:
+    """The class of the task's backend; a UserError for a name no backend takes."""
+    if task.startswith(GYM_PREFIX):
+        from harness.gymenv import GymEnv
+        return GymEnv
+    from harness.dmc import DmcEnv
+    return DmcEnv
+
+
+def check_task(task: str) -> str:
+    """`task` where its backend knows it (`dmc` by its list of tasks, `gymenv` by Gymnasium's
+    registry), else a UserError that says what is wrong."""
+    backend(task).check(task)
+    return task
+
+
+def check_tasks(kind: str, names: list[str]) -> list[str]:
+    """Every name of `names` checked (`check_task`); `kind` says where they come from in errors."""
+    for name in names:
+        try:
+            check_task(name)
+        except UserError as e:
+            raise UserError(f"{kind}: {e}") from None
+    return names
+
+
+def make(task: str, seed: int, purpose: str, episode_steps: int = 1000, action_repeat: int = 1) -> Env:
+    """The task's environment, its initial states drawn from the random stream (seed, purpose) of
+    `harness.seeding`."""
+    return backend(task).seeded(task, seed, purpose, episode_steps, action_repeat)

@@ -15,7 +15,7 @@ import numpy as np
 
 from agents import AgentSpec
 from harness import policy, precision, scoring, seeding, store
-from harness.env import Env
+from harness.env import make
 from harness.errors import UserError, unknown
 
 
@@ -48,7 +48,7 @@ def evaluate_run(run: Path, episodes: int | None, scored: dict, code: dict[str, 
     agent, step = policy.load(run, code=code)
     cfg = meta["config"]
     n = cfg["eval_episodes"] if episodes is None else episodes
-    env = Env(meta["task"], seeding.env_random(meta["seed"], "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
+    env = make(meta["task"], meta["seed"], "eval_env", cfg["episode_steps"], cfg["action_repeat"])
     for _ in range(scoring.evaluations_before(cfg, step) * cfg["eval_episodes"]):
         env.reset()
     cast = precision.autocast({"precision": cfg.get("precision", "fp32")}, agent.device)  # fp32 before the key

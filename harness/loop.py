@@ -16,7 +16,7 @@ import torch
 from agents.protocol import Agent
 from harness import checkpoint, groupstate, policy, runstate, seeding
 from harness.config import config_hash
-from harness.env import Env
+from harness import env as envs
 from harness.group import GroupSpec, Progress
 from harness.malloc import keep_freed_memory
 from harness.precision import autocast
@@ -40,9 +40,11 @@ class EpisodeStats:
         for key in self.sums:
             self.sums[key][k], self.counts[key][k] = 0.0, 0.0
 
-    def stepped(self, reward: np.ndarray, repeat: int) -> None:
+    def stepped(self, reward: np.ndarray, steps: np.ndarray) -> None:
+        """Each seed's reward and control steps of one step of the loop (fewer than `action_repeat`
+        where its episode ended within them)."""
         self.ret += reward
-        self.length += repeat
+        self.length += steps
 
     def add(self, metrics: dict[str, torch.Tensor]) -> None:
         """One update's metrics, `[S]` each; a metric some updates leave out (TD3's delayed actor
@@ -77,15 +79,17 @@ class RunGroup:
         cfg, seeds = self.cfg, spec.seeds
         self.n = len(seeds)
         self.device = torch.device(spec.device)
-        self.envs = [Env(spec.task, seeding.env_random(s, "train_env"), cfg["episode_steps"], cfg["action_repeat"])
-                     for s in seeds]
+        self.envs = [envs.make(spec.task, s, "train_env", cfg["episode_steps"], cfg["action_repeat"]) for s in seeds]
         self.evaluations = Evaluations(spec, self.device)
         self.obs_dim, self.act_dim = self.envs[0].obs_dim, self.envs[0].act_dim
         self.agent: Agent = spec.agent_spec.cls(*seeding.agent_streams(seeds, self.device), self.obs_dim,
                                                 self.act_dim, cfg, self.device)
         capacity = min(cfg["replay_size"], cfg["steps"] // cfg["action_repeat"])
+        self.cuts = self.envs[0].ends_early and self.n > 1
+        every = (cfg["checkpoint_every"] or cfg["eval_every"]) // cfg["action_repeat"]
         self.replay = Replay(seeding.generators(seeds, "replay", self.device), capacity, self.obs_dim,
-                             self.act_dim, self.device, cfg["episode_steps"] // cfg["action_repeat"])
+                             self.act_dim, self.device, cfg["episode_steps"] // cfg["action_repeat"],
+                             max(every, 1) if self.cuts else None)
         self.explore_gens = seeding.generators(seeds, "explore")
         self.cast = autocast(cfg, self.device)
         self.hash = config_hash(cfg)
@@ -142,12 +146,18 @@ class RunGroup:
 
     def collect(self) -> None:
         """Start the episodes that ended, act for every seed at once, step each seed's environment
-        and add the transitions to the replay."""
+        and add the transitions to the replay.
+
+        A checkpoint waits until every seed is between episodes. Where the task's episodes end early
+        (`Env.ends_early`), seeds end them at different steps: once a checkpoint is due, the first
+        step where some seed's episode ends truncates the others' (as a time limit does: their
+        targets bootstrap), so that a checkpoint comes at most an episode after it is due."""
         n, repeat = self.n, self.cfg["action_repeat"]
         for k in np.flatnonzero(self.ended):
             self.obs[k] = self.envs[k].reset()
             self.stats.begin(k)
         self.ended[:] = False
+        before = np.array([env.t for env in self.envs])
         obs_t = torch.as_tensor(self.obs, device=self.device)
         action = self.explore(obs_t)
         action_np = action.numpy().astype(np.float64)
@@ -163,12 +173,14 @@ class RunGroup:
             next_obs[k], reward[k] = st.obs, st.reward
             not_done[k] = 0.0 if st.terminal else 1.0
             self.ended[k] = st.last
+        if self.cuts and self.ended.any() and self.step + repeat >= self.next_checkpoint:
+            self.ended[:] = True
         self.replay.add(obs=obs_t, action=action.to(self.device), reward=torch.as_tensor(reward, device=self.device),
                         next_obs=torch.as_tensor(next_obs, device=self.device),
                         not_done=torch.as_tensor(not_done, device=self.device),
                         last=torch.as_tensor(self.ended, device=self.device))
         self.obs = next_obs
-        self.stats.stepped(reward, repeat)
+        self.stats.stepped(reward, np.array([env.t for env in self.envs]) - before)
         self.step += repeat
 
     def explore(self, obs: torch.Tensor) -> torch.Tensor:

@@ -15,7 +15,7 @@ import torch
 from agents import AGENTS, AgentSpec
 from agents.protocol import Agent
 from harness import checkpoint, config, policyfile, seeding, store
-from harness.env import Env
+from harness.env import make
 from harness.errors import UserError
 from harness.group import GroupSpec
 
@@ -66,7 +66,7 @@ def load(run: Path, step: int | None = None, device: str = "cpu",
     spec = agent_of(run, base, code or {})
     cfg = config.resolve(base, [(where, meta["config"])], spec)  # every key and bound checked
     try:
-        env = Env(meta["task"], 0, cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
+        env = make(meta["task"], 0, "eval_env", cfg["episode_steps"], cfg["action_repeat"])  # for its sizes only
         seeds = [meta["seed"]]  # unused generators: the weights are loaded, the policy acts deterministically
         agent = spec.cls(*seeding.agent_streams(seeds), env.obs_dim, env.act_dim, cfg, torch.device(device))
         if exported:  # the actor only: the critic keeps the fresh agent's initial weights
@@ -111,7 +111,7 @@ def export(run: Path, target: Path) -> Path | None:
                       stacklevel=2)
         return None
     meta = store.read_config(run)
-    env = Env(meta["task"], 0, meta["config"]["episode_steps"], meta["config"]["action_repeat"])
+    env = make(meta["task"], 0, "eval_env", meta["config"]["episode_steps"], meta["config"]["action_repeat"])
     path = store.policy_path(target, step, policyfile.SUFFIX)
     policyfile.write(path, actor, meta, step, env.obs_dim, env.act_dim)
     return path

@@ -13,7 +13,8 @@ Entities of one agent, under a prefix that is the agent's name (so agents compar
 
 Timelines: `step` counts control steps from the recording's start (episode k starts at step
 k * (episode_steps + 1), so that every state has its own step), `sim_time` is step times the
-control timestep. The 3D scene needs no OpenGL; camera frames are left out where rendering fails.
+control timestep. Both come from the environment interface (`Env.mujoco`, `Env.render`): the 3D
+scene needs no OpenGL; camera frames are left out where rendering fails.
 """
 
 import contextlib
@@ -32,11 +33,12 @@ from PIL import Image
 
 from agents import AgentSpec
 from agents.protocol import Agent
-from harness import policy, precision, seeding, store
-from harness.env import Env, split_task
+from harness import gl, policy, precision, store
+from harness.env import Env, check_task, make
 from harness.errors import UserError, unknown
 
-import mujoco  # noqa: E402 -- after harness.env, which sets MUJOCO_GL; mujoco reads it when first imported
+gl.import_suite()  # chooses MUJOCO_GL, which mujoco reads when first imported
+import mujoco  # noqa: E402
 
 FRAME_HEIGHT, FRAME_WIDTH = 240, 320
 JPEG_QUALITY = 70
@@ -182,7 +184,15 @@ def log_scene(rec: rr.RecordingStream, model: mujoco.MjModel, prefix: str) -> No
 
 
 def render(env: Env) -> np.ndarray:
-    return env.physics.render(FRAME_HEIGHT, FRAME_WIDTH, camera_id=0)
+    return env.render(FRAME_HEIGHT, FRAME_WIDTH)
+
+
+def simulation(env: Env) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The env's MuJoCo model and data, or a UserError where it has none to show."""
+    sim = env.mujoco()
+    if sim is None:
+        raise UserError(f"{env.task} has no MuJoCo model and data: a recording shows a MuJoCo scene")
+    return sim
 
 
 def jpeg(frame: np.ndarray) -> bytes:
@@ -195,7 +205,7 @@ def rendering_error(env: Env) -> str | None:
     """Why camera frames cannot be rendered here (no or broken OpenGL), or None when they can."""
     try:
         render(env)
-    except Exception as e:  # dm_control raises RuntimeError, mujoco.FatalError or GL errors
+    except Exception as e:  # the backends raise RuntimeError, mujoco.FatalError or GL errors
         return f"{type(e).__name__}: {e}".splitlines()[0]
     return None
 
@@ -231,14 +241,14 @@ class Capture:
     def __init__(self, env: Env, name: str, stride: int, camera: bool) -> None:
         self.env, self.stride, self.camera = env, stride, camera
         self.error: str | None = None
-        model = env.physics.model.ptr
+        model = simulation(env)[0]
         self.bodies, self.geoms = moving_bodies(model), visible_geoms(model)
-        self.frame_every = max(1, round(1.0 / (CAMERA_FPS * env.dm.control_timestep() * env.action_repeat)))
+        self.frame_every = max(1, round(1.0 / (CAMERA_FPS * env.control_timestep * env.action_repeat)))
         self.rollout = Rollout(name)
         self.start, self.decisions, self.total = 0, 0, 0.0
 
     def _keep_state(self, step: int) -> None:
-        out, data = self.rollout, self.env.physics.data.ptr
+        out, data = self.rollout, simulation(self.env)[1]
         out.state_steps.append(step)
         out.positions.append(data.xpos[self.bodies])  # indexing with a list copies
         out.quaternions.append(data.xquat[self.bodies][:, [1, 2, 3, 0]])
@@ -248,7 +258,7 @@ class Capture:
 
     @_guarded
     def begin(self) -> None:
-        out, model = self.rollout, self.env.physics.model.ptr
+        out, model = self.rollout, simulation(self.env)[0]
         self.start, self.decisions, self.total = len(out.episode_steps) * self.stride, 0, 0.0
         out.episode_steps.append(self.start)
         out.geom_positions.append(model.geom_pos[self.geoms])
@@ -301,8 +311,8 @@ def play(agent: Agent, env: Env, name: str, episodes: int, stride: int, camera: 
 
 def log_rollout(rec: rr.RecordingStream, rollout: Rollout, env: Env) -> None:
     """Send a rollout's per-state and per-step columns on the `step` and `sim_time` timelines."""
-    model, p = env.physics.model.ptr, rollout.name
-    dt = env.dm.control_timestep()
+    model, p = simulation(env)[0], rollout.name
+    dt = env.control_timestep
 
     def send(path: str, steps: list[int], columns) -> None:
         s = np.asarray(steps, dtype=np.int64)
@@ -356,7 +366,7 @@ def write(path: Path, rollouts: list[tuple[Rollout, Env]], application_id: str, 
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
         rec.save(tmp, default_blueprint=bp)
         for rollout, env in rollouts:
-            log_scene(rec, env.physics.model.ptr, rollout.name)
+            log_scene(rec, simulation(env)[0], rollout.name)
             log_rollout(rec, rollout, env)
         rec.flush()
         rec.disconnect()
@@ -434,7 +444,7 @@ def load_player(run: Path, step: int | None, code: dict[str, AgentSpec] | None =
     agent, step = policy.load(run, step, code=code)
     meta = store.read_config(run)
     cfg = meta["config"]
-    env = Env(meta["task"], seeding.env_random(meta["seed"], "record_env"), cfg["episode_steps"], cfg["action_repeat"])
+    env = make(meta["task"], meta["seed"], "record_env", cfg["episode_steps"], cfg["action_repeat"])
     # Runs from before precision was a key trained in fp32.
     cast = precision.autocast({"precision": cfg.get("precision", "fp32")}, agent.device)
     return (agent, env, cast, policy.critic_saved(run, step)), meta, step
@@ -458,7 +468,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
                    episodes: int = 1, code: dict[str, AgentSpec] | None = None) -> Summary:
     """Every agent with a saved policy for (task, seed) under a suite folder, from the same initial states;
     outside agents' classes from `code`."""
-    split_task(task)
+    check_task(task)
     runs = [r for r in store.runs_of(directory, task, seed) if store.policy_steps(r)]
     if not runs:
         raise UserError(f"no saved policies for task {task} seed {seed} under {directory}")
@@ -474,7 +484,7 @@ def record_compare(directory: Path, task: str, seed: int, step: int | None = Non
 
 def find_run(directory: Path, agent: str, task: str, seed: int) -> Path:
     """The run folder of (agent, task, seed) under a suite folder, or a UserError that says what exists."""
-    split_task(task)
+    check_task(task)
     agents = sorted({store.run_id(r)[0] for r in store.run_dirs(directory)})
     if agent not in agents:
         raise unknown("agent", agent, agents)

@@ -10,7 +10,9 @@ A terminal transition's next observation is not kept: every target multiplies it
 not_done = 0, so `sample` returns the transition's own observation in its place. Frames are
 then at most one more per episode than transitions, and an episode that is not cut short by a
 terminal state lasts `episode_len` transitions, so `capacity + capacity // episode_len + 2`
-frames always hold every frame the `capacity` stored transitions use.
+frames always hold every frame the `capacity` stored transitions use. Where the loop truncates
+episodes at checkpoints (`RunGroup.collect`), at most one every `cut_every` transitions, each of
+those may add a frame: `capacity // cut_every + 1` frames more.
 """
 
 import numpy as np
@@ -29,10 +31,10 @@ class Replay:
     """
 
     def __init__(self, generators: list[torch.Generator], capacity: int, obs_dim: int, act_dim: int,
-                 device: torch.device, episode_len: int) -> None:
+                 device: torch.device, episode_len: int, cut_every: int | None) -> None:
         s = len(generators)
         self.capacity, self.device = capacity, device
-        self.n_frames = capacity + capacity // episode_len + 2
+        self.n_frames = capacity + capacity // episode_len + 2 + (capacity // cut_every + 1 if cut_every else 0)
         self.data = {
             "frames": torch.zeros(s, self.n_frames, obs_dim, device=device),
             "frame": torch.zeros(s, capacity, dtype=torch.int64, device=device),  # index of the obs's frame

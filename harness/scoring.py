@@ -11,7 +11,7 @@ import torch
 
 from agents.protocol import Agent, SoftCritic
 from harness import rollouts, seeding
-from harness.env import Env
+from harness.env import Env, make
 from harness.group import GroupSpec
 
 
@@ -120,13 +120,12 @@ class Evaluations:
     def __init__(self, spec: GroupSpec, device: torch.device) -> None:
         self.spec, self.cfg = spec, spec.config
         cfg, seeds = self.cfg, spec.seeds
-        self.envs = [Env(spec.task, seeding.env_random(s, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
-                     for s in seeds]
+        self.envs = [make(spec.task, s, "eval_env", cfg["episode_steps"], cfg["action_repeat"]) for s in seeds]
         # The policy a soft critic evaluates plays on envs and noise of its own, so the evaluation's
         # episodes and training's random draws stay as they are without it.
         soft = spec.agent_spec.cls.soft_value and cfg["value_episodes"] > 0
-        self.value_envs = [Env(spec.task, seeding.env_random(s, "value_env"), cfg["episode_steps"],
-                               cfg["action_repeat"]) for s in seeds] if soft else []
+        self.value_envs = [make(spec.task, s, "value_env", cfg["episode_steps"], cfg["action_repeat"])
+                           for s in seeds] if soft else []
         self.value_noise = seeding.generators(seeds, "value_noise", device) if soft else []
 
     def due(self, step: int, evals: list[list[dict]]) -> bool:

@@ -41,6 +41,11 @@ def env_random(seed: int, purpose: str) -> np.random.RandomState:
     return np.random.RandomState(np.random.MT19937(sequence(seed, purpose)))
 
 
+def env_generator(seed: int, purpose: str) -> np.random.Generator:
+    """The generator a Gymnasium environment draws its initial states from (its `np_random`)."""
+    return np.random.Generator(np.random.PCG64(sequence(seed, purpose)))
+
+
 def agent_streams(seeds: list[int], device: torch.device | str = "cpu") -> tuple[list[torch.Generator], ...]:
     """An agent's two streams, (init, noise): its constructor's first two arguments."""
     return generators(seeds, "init"), generators(seeds, "noise", device)

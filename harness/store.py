@@ -92,7 +92,7 @@ POLICY_EVAL_SCHEMA = pa.schema(KEYS + [
     ("q_initial", pa.float64()),          # null where the policy file holds no critic (an export's)
     ("scored_return", pa.float64()),      # the run's own evals.parquet return of this episode, where it played it
 ])
-PACKAGES = ("torch", "dm-control", "mujoco", "numpy", "pandas", "pyarrow", "rerun-sdk")
+PACKAGES = ("torch", "dm-control", "mujoco", "gymnasium", "numpy", "pandas", "pyarrow", "rerun-sdk")
 
 
 def run_dir(root: Path, suite: str, agent: str, task: str, seed: int) -> Path:
@@ -107,7 +107,7 @@ def run_in(directory: Path, agent: str, task: str, seed: int) -> Path:
     if run_id(run) is None:
         raise UserError(f"{agent}/{task}/seed={seed} cannot name a run folder: an agent's name (module.Class for "
                         "module:Class) must be ASCII letters, digits, '_', '.' or '-' and start with a letter or "
-                        "digit, a task domain-task, a seed a number")
+                        "digit, a task domain-task or gym:<id>, a seed a number")
     return run
 
 
@@ -360,8 +360,10 @@ def check_output(folder: Path) -> None:
 # The one rule for a name that becomes a folder's (a suite's, an agent's, a variant's): ASCII, so that
 # every file system keeps it as written, and never starting with '.' or '-'.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
-# Tasks are dm_control's names, humanoid_CMU-stand among them.
-RUN_PARTS = re.compile(rf"agent=({NAME.pattern})/task=([A-Za-z0-9_]+-[A-Za-z0-9_]+)/seed=(0|[1-9][0-9]*)")
+# Tasks are dm_control's names, humanoid_CMU-stand among them, or gym:[module:]<id> of a Gymnasium
+# id without a namespace (harness.gymenv).
+TASK = r"[A-Za-z0-9_]+-[A-Za-z0-9_]+|gym:(?:[A-Za-z_][A-Za-z0-9_.]*:)?[A-Za-z0-9][A-Za-z0-9_.-]*"
+RUN_PARTS = re.compile(rf"agent=({NAME.pattern})/task=({TASK})/seed=(0|[1-9][0-9]*)")
 
 
 def run_id(run: Path) -> tuple[str, str, int] | None:
@@ -384,7 +386,7 @@ def run_dirs(root: Path) -> list[Path]:
     runs = []
     for path in sorted((Path(root) / "runs").glob("agent=*/task=*/seed=*")):
         if run_id(path) is None or not path.is_dir():
-            warnings.warn(f"{path} is not a run folder (agent=<name>/task=<domain-task>/seed=<n>); left out",
+            warnings.warn(f"{path} is not a run folder (agent=<name>/task=<domain-task or gym:id>/seed=<n>); left out",
                           stacklevel=2)
         else:
             runs.append(path)

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from harness import registry, untrusted
 from harness.config import resolve
-from harness.env import TASKS
+from harness.env import check_task
 from harness.errors import UserError, unknown
 from harness.store import NAME
 
@@ -103,11 +103,15 @@ def available() -> list[str]:
     return sorted(p.stem for p in SUITES_DIR.glob("*.toml"))
 
 
-def _names(kind: str, names: object, valid: list[str], where: str) -> list[str]:
+def _names(kind: str, names: object, valid: list[str] | None, where: str) -> list[str]:
+    """`names` where it is a list of names, each once and in `valid` (tasks, None: each one
+    `env.check_task` knows)."""
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise UserError(f"{where}: {kind}s must be a non-empty list of names")
     for n in names:
-        if n not in valid:
+        if valid is None:
+            check_task(n)
+        elif n not in valid:
             raise unknown(kind, n, valid)
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
@@ -212,7 +216,7 @@ def load(name_or_path: str) -> Suite:
     task_settings = _table(raw.get("task", {}), f"{path.name} [task]")
     agent_settings = _table(raw.get("agent", {}), f"{path.name} [agent]")
     for task, table in task_settings.items():
-        _names("task", [task], TASKS, f"{path.name} [task]")
+        _names("task", [task], None, f"{path.name} [task]")
         _table(table, f"{path.name} [task.{task}]")
     variants, sweeps = _variants(raw, path.name)
     agents = _agents(raw.get("agents"), variants, path.name)
@@ -220,13 +224,13 @@ def load(name_or_path: str) -> Suite:
         _names("agent", [agent], [*registry.names(), *variants], f"{path.name} [agent]")
         for task, inner in _table(_table(table, f"{path.name} [agent.{agent}]").get("task", {}),
                                   f"{path.name} [agent.{agent}.task]").items():
-            _names("task", [task], TASKS, f"{path.name} [agent.{agent}.task]")
+            _names("task", [task], None, f"{path.name} [agent.{agent}.task]")
             _table(inner, f"{path.name} [agent.{agent}.task.{task}]")
     suite = Suite(
         name=path.stem,
         path=path,
         agents=agents,
-        tasks=_names("task", raw.get("tasks"), TASKS, path.name),
+        tasks=_names("task", raw.get("tasks"), None, path.name),
         seeds=seeds,
         description=str(raw.get("description", "")),
         settings=_table(raw.get("settings", {}), f"{path.name} [settings]"),

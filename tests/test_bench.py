@@ -17,7 +17,7 @@ from agents.lanes import lane_state
 from agents.sac import SAC
 from conftest import cli_main
 from harness import bench
-from harness.env import Env
+from harness.dmc import DmcEnv
 from harness.precision import autocast
 from harness.seeding import agent_streams, generators
 from harness.replay import Replay
@@ -31,7 +31,7 @@ def test_update(benchmark, agent, seeds, precision):
     cfg = {**defaults, "precision": precision}
     lanes = list(range(seeds))
     a = cls(*agent_streams(lanes), 24, 6, cfg, torch.device("cpu"))  # walker-run's sizes
-    replay = Replay(generators(lanes, "replay"), 2000, 24, 6, torch.device("cpu"), 1000)
+    replay = Replay(generators(lanes, "replay"), 2000, 24, 6, torch.device("cpu"), 1000, None)
     for t in range(2000):
         replay.add(obs=torch.randn(seeds, 24), action=torch.rand(seeds, 6) * 2 - 1, reward=torch.rand(seeds),
                    next_obs=torch.randn(seeds, 24), not_done=torch.ones(seeds),
@@ -52,12 +52,12 @@ def test_update(benchmark, agent, seeds, precision):
 
 
 def test_env_step(benchmark):
-    env = Env("walker-run", 0)
+    env = DmcEnv("walker-run", 0)
     env.reset()
     action = np.zeros(env.act_dim)
     benchmark.group = "environment"
     first = benchmark(env.step, action)
-    twin = Env("walker-run", 0)
+    twin = DmcEnv("walker-run", 0)
     twin.reset()
     assert np.array_equal(first.obs, twin.step(action).obs)  # a real, seeded simulation step
     assert first.obs.shape == (env.obs_dim,) and env.t == 1

@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 from dm_env import StepType
 
-from harness.env import Env, split_task
+from harness.dmc import DmcEnv, split_task
 from harness.errors import UserError
 
 
 def test_observations_are_flat_float32_with_scalar_entries_included():
-    env = Env("walker-run", 0)
+    env = DmcEnv("walker-run", 0)
     obs = env.reset()
     # walker: orientations (14) + height (a 0-d entry) + velocity (9)
     assert env.keys == ["orientations", "height", "velocity"]
@@ -16,7 +16,7 @@ def test_observations_are_flat_float32_with_scalar_entries_included():
 
 
 def test_time_limit_is_a_truncation_not_a_terminal_state():
-    env = Env("cartpole-swingup", 0, episode_steps=10)
+    env = DmcEnv("cartpole-swingup", 0, episode_steps=10)
     env.reset()
     steps = [env.step(np.zeros(1)) for _ in range(10)]
     assert not any(s.last for s in steps[:-1])
@@ -26,7 +26,7 @@ def test_time_limit_is_a_truncation_not_a_terminal_state():
 def test_an_episode_dm_control_ends_with_a_discount_is_a_truncation():
     # The tasks run without dm_control's own time limit, but an episode it ends anyway is over (it
     # resets on the next step): a last step with discount 0 is terminal, with any other truncated.
-    env = Env("cartpole-swingup", 0, episode_steps=10)
+    env = DmcEnv("cartpole-swingup", 0, episode_steps=10)
     env.reset()
     real = env.dm.step
     for discount, terminal in ((1.0, False), (0.0, True)):
@@ -36,7 +36,7 @@ def test_an_episode_dm_control_ends_with_a_discount_is_a_truncation():
 
 
 def test_actions_outside_the_unit_box_are_rejected():
-    env = Env("cartpole-swingup", 0)
+    env = DmcEnv("cartpole-swingup", 0)
     env.reset()
     with pytest.raises(ValueError, match=r"within \[-1, 1\]"):
         env.step(np.array([1.5]))
@@ -45,7 +45,7 @@ def test_actions_outside_the_unit_box_are_rejected():
 
 
 def test_action_repeat_sums_rewards_and_counts_control_steps():
-    one, two = Env("cartpole-balance", 3, episode_steps=20), Env("cartpole-balance", 3, episode_steps=20, action_repeat=2)
+    one, two = DmcEnv("cartpole-balance", 3, episode_steps=20), DmcEnv("cartpole-balance", 3, episode_steps=20, action_repeat=2)
     one.reset(), two.reset()
     a = np.array([0.3])
     r1 = one.step(a).reward + one.step(a).reward
@@ -59,7 +59,7 @@ def test_action_repeat_sums_rewards_and_counts_control_steps():
 
 
 def test_same_seed_same_episode_and_rng_state_round_trip():
-    a, b = Env("reacher-hard", 7), Env("reacher-hard", 7)
+    a, b = DmcEnv("reacher-hard", 7), DmcEnv("reacher-hard", 7)
     assert np.array_equal(a.reset(), b.reset())
     state = a.rng_state()
     first = a.reset()

@@ -457,10 +457,10 @@ def test_an_agent_whose_name_cannot_name_a_run_folder_is_refused_at_planning(tmp
 
 def test_every_task_and_agent_run_accepts_names_a_run_folder(tmp_path):
     from harness import registry
-    from harness.env import TASKS
+    from harness.dmc import tasks
 
     for agent in registry.names():
-        for task in TASKS:
+        for task in [*tasks(), "gym:HalfCheetah-v5", "gym:my_envs:Cliff-v0"]:
             assert store.run_id(store.run_dir(tmp_path, "s", agent, task, 3)) == (agent, task, 3)
 
 

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from agents import AGENTS
 from conftest import cli_main, harness_cmd
 from harness import config, record, store
+from harness.dmc import DmcEnv
 from harness.env import Env
 from harness.seeding import agent_streams
 
@@ -79,7 +80,7 @@ def small_agent(name: str, env: Env):
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> tuple[Path, Env, object]:
     """Two 30-step cartpole episodes of an untrained SAC agent, with whatever rendering this machine has."""
-    env = Env("cartpole-swingup", 3, episode_steps=EPISODE)
+    env = DmcEnv("cartpole-swingup", 3, episode_steps=EPISODE)
     path = tmp_path_factory.mktemp("rec") / "sac.rrd"
     record.record_rollout(small_agent("sac", env), env, path, "harness-test", "sac/cartpole-swingup/seed=3/step=0",
                           episodes=EPISODES, name="sac")
@@ -147,11 +148,11 @@ def test_logged_poses_place_geoms_where_mujoco_has_them(recorded):
 def test_targets_moved_between_episodes_are_where_each_episode_has_them(tmp_path, monkeypatch):
     """reacher places its target by moving a geom of the world body at every reset."""
     monkeypatch.setattr(record, "render", lambda env: np.zeros((record.FRAME_HEIGHT, record.FRAME_WIDTH, 3), np.uint8))
-    env = Env("reacher-easy", 7, episode_steps=3)
+    env = DmcEnv("reacher-easy", 7, episode_steps=3)
     record.record_rollout(small_agent("td3", env), env, tmp_path / "r.rrd", "harness-test", "r", episodes=3, name="td3")
     _, chunks, _ = read(tmp_path / "r.rrd")
     steps, logged = temporal(chunks, "/td3/scene/world/target", "Transform3D:translation")
-    replay = Env("reacher-easy", 7, episode_steps=3)
+    replay = DmcEnv("reacher-easy", 7, episode_steps=3)
     expected = []
     for _ in range(3):
         replay.reset()
@@ -180,7 +181,7 @@ def test_without_rendering_records_the_3d_scene_only(tmp_path, monkeypatch, caps
         raise RuntimeError("No OpenGL rendering backend is available.")
 
     monkeypatch.setattr(record, "render", no_gl)
-    env = Env("cartpole-swingup", 0, episode_steps=10)
+    env = DmcEnv("cartpole-swingup", 0, episode_steps=10)
     summary = record.record_rollout(small_agent("td3", env), env, tmp_path / "td3.rrd", "harness-test", "td3",
                                     name="td3")
     warning = capsys.readouterr().err.strip()
@@ -196,13 +197,13 @@ def test_without_rendering_records_the_3d_scene_only(tmp_path, monkeypatch, caps
 @pytest.mark.parametrize("name", ["sac", "td3"])
 def test_a_lane_of_a_group_agent_plays_as_its_saved_policy(name):
     """The training loop may record lane k of its S-seed agent: same as lane k cut out and loaded alone."""
-    env = Env("cartpole-swingup", 0, episode_steps=10)
+    env = DmcEnv("cartpole-swingup", 0, episode_steps=10)
     cfg = {**config.defaults(name), "hidden": 32}
     group = AGENTS[name].cls(*agent_streams([4, 5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
     alone = AGENTS[name].cls(*agent_streams([5]), env.obs_dim, env.act_dim, cfg, torch.device("cpu"))
     alone.load_policy_state(group.policy_state(1))
-    a = record.play(group, Env("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False, lane=1, lanes=2)
-    b = record.play(alone, Env("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False)
+    a = record.play(group, DmcEnv("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False, lane=1, lanes=2)
+    b = record.play(alone, DmcEnv("cartpole-swingup", 0, episode_steps=10), name, 1, 11, False)
     np.testing.assert_allclose(np.stack(a.actions), np.stack(b.actions), atol=1e-6)
     assert list(a.series) == list(b.series) == (["q", "log_prob"] if name == "sac" else ["q"])
     for series in a.series:
@@ -211,7 +212,7 @@ def test_a_lane_of_a_group_agent_plays_as_its_saved_policy(name):
 
 
 def test_height_field_is_a_mesh():
-    model = Env("quadruped-escape", 0).physics.model.ptr
+    model = DmcEnv("quadruped-escape", 0).physics.model.ptr
     (g,) = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_HFIELD]
     vertices, faces = record.heightfield(model, model.geom_dataid[g])
     nrow, ncol = model.hfield_nrow[0], model.hfield_ncol[0]
@@ -356,7 +357,7 @@ def test_a_saved_bf16_policy_plays_in_bf16_as_it_was_evaluated(tmp_path):
 
     def actions(context) -> np.ndarray:
         with context:
-            return np.stack(record.play(agent, Env("cartpole-swingup", 0, episode_steps=20), "sac", 1, 21, False).actions)
+            return np.stack(record.play(agent, DmcEnv("cartpole-swingup", 0, episode_steps=20), "sac", 1, 21, False).actions)
 
     in_bf16 = actions(torch.autocast("cpu", dtype=torch.bfloat16, cache_enabled=False))
     np.testing.assert_array_equal(actions(cast), in_bf16)

@@ -49,7 +49,7 @@ class ReferenceRing:
 
 
 def make() -> Replay:
-    return Replay(generators(range(SEEDS), "replay"), CAPACITY, OBS, ACT, torch.device("cpu"), EPISODE)
+    return Replay(generators(range(SEEDS), "replay"), CAPACITY, OBS, ACT, torch.device("cpu"), EPISODE, None)
 
 
 # Without terminal states every episode keeps one frame more than its transitions, and some

@@ -64,10 +64,10 @@ def test_a_run_made_with_the_old_streams_is_not_mixed_with_new_ones(tmp_path):
 
 
 def test_an_env_stream_decides_the_initial_states():
-    from harness.env import Env
+    from harness.dmc import DmcEnv
 
-    a, b = (Env("cartpole-swingup", seeding.env_random(4, "eval_env")) for _ in range(2))
-    c = Env("cartpole-swingup", seeding.env_random(4, "train_env"))
+    a, b = (DmcEnv("cartpole-swingup", seeding.env_random(4, "eval_env")) for _ in range(2))
+    c = DmcEnv("cartpole-swingup", seeding.env_random(4, "train_env"))
     first = [a.reset(), b.reset(), c.reset()]
     np.testing.assert_array_equal(first[0], first[1])
     assert not np.array_equal(first[0], first[2])

@@ -22,14 +22,14 @@ def action_dims(runs: pd.DataFrame, tasks: Iterable[str]) -> dict[str, int | Non
     """dim(A) of each task (SAC's target entropy is -dim(A)) as its runs' config.json gives it; for
     runs made before config.json kept it, that of the DeepMind Control task of that name, built by
     the harness; None, with one warning for all such tasks, where neither tells."""
-    from harness.env import TASKS
+    from harness.dmc import tasks as dmc_tasks
 
     dims, untold = {}, []
     for task in tasks:
         said = runs.loc[(runs["task"] == task) & runs["configured"], "act_dim"].dropna()
         if len(said):
             dims[task] = int(said.iloc[0])
-        elif task in TASKS:
+        elif task in dmc_tasks():
             dims[task] = task_action_dim(task)
         else:
             dims[task] = None
@@ -44,9 +44,9 @@ def action_dims(runs: pd.DataFrame, tasks: Iterable[str]) -> dict[str, int | Non
 @cache
 def task_action_dim(task: str) -> int:
     """dim(A) of one of dm_control's own tasks, from the task itself."""
-    from harness.env import Env
+    from harness.dmc import DmcEnv
 
-    return Env(task, 0).act_dim
+    return DmcEnv(task, 0).act_dim
 
 
 def binned(train: pd.DataFrame, column: str, bins: int = 40) -> pd.DataFrame:

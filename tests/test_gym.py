@@ -1,0 +1,173 @@
+"""Gymnasium environments behind the environment interface: terminations and truncations kept
+apart through the replay and the targets, actions on the environment's own bounds, episodes of
+every length stored as they were played, recordings of the environment's own MuJoCo scene, and a
+user's environment (docs/examples/my_envs.py) trained through the command line."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from rerun.chunk import RrdReader
+
+from conftest import ROOT, cli_main
+from harness import env as envs
+from harness import store, suite
+from harness.errors import UserError
+from harness.gymenv import GymEnv
+from harness.loop import GroupSpec, RunGroup, train_group
+
+EXAMPLES = ROOT / "docs" / "examples"
+TINY = {"hidden": 16, "batch_size": 16, "precision": "fp32", "value_episodes": 0, "record": False}
+
+
+class Lengths(gym.Env):
+    """Episodes of 1, 2 or 3 steps (drawn from np_random), each step paying 1: a return is its length."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.left = int(self.np_random.integers(1, 4))
+        return np.array([self.left / 3, 0.0], dtype=np.float32), {}
+
+    def step(self, action):
+        self.left -= 1
+        return np.array([self.left / 3, float(action[0])], dtype=np.float32), 1.0, self.left == 0, False, {}
+
+
+class Discrete(Lengths):
+    action_space = gym.spaces.Discrete(2)
+
+
+gym.register(id="HarnessTestLengths-v0", entry_point=Lengths)
+gym.register(id="HarnessTestDiscrete-v0", entry_point=Discrete)
+
+
+def config(task: str, **settings) -> dict:
+    return suite.load("smoke").config("sac", task, {**TINY, **settings})
+
+
+def test_terminal_states_do_not_bootstrap_and_truncations_do(tmp_path):
+    # Hopper falls (terminates) within tens of random steps; a 40-step time limit truncates the
+    # others. Every transition the replay gives back keeps the kind of end its step had, and the
+    # critic's target is the bare reward for a terminal one and bootstraps for the rest.
+    cfg = config("gym:Hopper-v5", steps=2000, eval_every=2000, episode_steps=40, init_steps=2000)
+    group = RunGroup(GroupSpec("t", "sac", "gym:Hopper-v5", [0, 1], cfg, tmp_path), lambda p: None)
+    steps: list[list] = [[], []]
+    for k, env in enumerate(group.envs):
+        real = env.step
+        env.step = lambda action, k=k, real=real: steps[k].append(real(action)) or steps[k][-1]
+    for _ in range(300):
+        group.collect()
+    kinds = {(st.terminal, st.truncated) for k in range(2) for st in steps[k]}
+    assert {(True, False), (False, True), (False, False)} <= kinds
+    batch = group.replay.gather(torch.arange(300).repeat(2, 1))
+    target = group.agent.target(batch["reward"], batch["next_obs"], batch["not_done"])
+    for k in range(2):
+        terminal = torch.tensor([st.terminal for st in steps[k]])
+        assert torch.equal(batch["not_done"][k] == 0, terminal)
+        assert torch.equal(batch["reward"][k], torch.tensor([st.reward for st in steps[k]], dtype=torch.float32))
+        assert torch.equal(target[k][terminal], batch["reward"][k][terminal])
+        assert (target[k][~terminal] != batch["reward"][k][~terminal]).all()
+        truncated = [i for i, st in enumerate(steps[k]) if st.truncated]
+        for i in truncated:  # the state the time limit cut is the one its target bootstraps from
+            assert torch.equal(batch["next_obs"][k, i], torch.from_numpy(steps[k][i].obs))
+
+
+def test_actions_are_rescaled_onto_the_environments_bounds():
+    env = envs.make("gym:Humanoid-v5", 0, "eval_env")
+    assert np.allclose(env.low, -0.4) and np.allclose(env.high, 0.4)
+    given = []
+    real = env.gym.step
+    env.gym.step = lambda a: given.append(a.copy()) or real(a)
+    env.reset()
+    for action in (np.ones(env.act_dim), -np.ones(env.act_dim), np.zeros(env.act_dim)):
+        env.step(action)
+    assert np.allclose(given, [[0.4] * env.act_dim, [-0.4] * env.act_dim, [0.0] * env.act_dim])
+
+
+def test_seeded_from_our_streams_and_its_generator_state_round_trips():
+    a, b = (envs.make("gym:Hopper-v5", 4, "eval_env") for _ in range(2))
+    other = envs.make("gym:Hopper-v5", 4, "train_env")
+    assert np.array_equal(a.reset(), b.reset()) and not np.array_equal(a.reset(), other.reset())
+    state = a.rng_state()
+    first = a.reset()
+    a.set_rng_state(state)
+    assert np.array_equal(a.reset(), first)
+
+
+def test_episodes_of_every_length_are_evaluated_and_stored_as_played(tmp_path):
+    # Episodes of 1 to 3 steps: a return is a length, and each seed's episodes follow one another,
+    # so every training row's step is the sum of its lengths so far.
+    task = "gym:HarnessTestLengths-v0"
+    cfg = config(task, steps=300, eval_every=100, episode_steps=10, init_steps=50, eval_episodes=5)
+    assert train_group(GroupSpec("lengths", "sac", task, [0, 1], cfg, tmp_path), lambda p: None)
+    for seed in (0, 1):
+        run = store.run_dir(tmp_path, "lengths", "sac", task, seed)
+        train = pd.read_parquet(run / "train.parquet")
+        assert (train["return"] == train["length"]).all()
+        assert set(train["length"]) == {1, 2, 3}
+        assert list(train["step"]) == list(np.cumsum(train["length"]))
+        evals = pd.read_parquet(run / "evals.parquet")
+        assert sorted(evals["step"].unique()) == [0, 100, 200, 300]
+        assert set(evals["return"]) == {1.0, 2.0, 3.0}  # 1.0: an episode that ended at its first step
+        expected = evals["return"].map({1.0: 1.0, 2.0: 1.99, 3.0: 1 + .99 + .99**2})
+        assert np.allclose(evals["discounted_return"], expected, rtol=0, atol=1e-12)
+
+
+def test_bad_environments_are_one_line(capsys, monkeypatch, tmp_path):
+    for task, said in (("gym:HalfCheetah-v9", "unknown Gymnasium environment 'HalfCheetah-v9'"),
+                       ("gym:HarnessTestDiscrete-v0", "not a Box"),
+                       ("gym:CarRacing-v3", "cannot be made here"),
+                       ("gym:no_such_module:X-v0", "cannot import no_such_module")):
+        with pytest.raises(UserError, match=said):
+            envs.check_task(task)
+        code = cli_main(monkeypatch, "run", "--suite", "smoke", "--tasks", task, "--dry-run", "--out", str(tmp_path))
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith("harness: error:") and said in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.fixture(scope="module")
+def cliff(tmp_path_factory):
+    """docs/environments.md's example: sac on the user's Cliff-v0 by `harness run`, in its module's folder."""
+    out = tmp_path_factory.mktemp("cliff")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(EXAMPLES)
+        code = cli_main(mp, "run", "--suite", "smoke", "--agents", "sac", "--tasks", "gym:my_envs:Cliff-v0",
+                        "--seeds", "2", "--steps", "400", "--set", "eval_every=200", "--set", "init_steps=100",
+                        "--set", "episode_steps=50", "--set", "hidden=16", "--workers", "1", "--out", str(out))
+    assert code == 0
+    return out / "smoke"
+
+
+def test_the_doc_shows_the_example_that_is_tested():
+    assert f"```python\n{(EXAMPLES / 'my_envs.py').read_text()}```" in (ROOT / "docs" / "environments.md").read_text()
+
+
+def test_a_users_own_environment_trains_through_the_command_line(cliff):
+    evals = store.load(cliff)
+    assert set(evals["task"]) == {"gym:my_envs:Cliff-v0"} and sorted(evals["step"].unique()) == [0, 200, 400]
+    train = store.load(cliff, "train")
+    assert (train["return"] == train["length"]).all() and train["length"].min() >= 1
+    for seed in (0, 1):
+        assert store.read_json(store.run_in(cliff, "sac", "gym:my_envs:Cliff-v0", seed) / "status.json")["state"] == "done"
+
+
+def test_a_recording_shows_the_environments_own_mujoco_scene(tmp_path):
+    task = "gym:Hopper-v5"
+    cfg = config(task, steps=60, eval_every=60, episode_steps=30, init_steps=30, eval_episodes=1, record=True)
+    assert train_group(GroupSpec("rec", "sac", task, [0], cfg, tmp_path), lambda p: None)
+    path = store.rollout_path(store.run_dir(tmp_path, "rec", "sac", task, 0), 60)
+    entities = {c.entity_path for c in RrdReader(path).stream().to_chunks()}
+    model = gym.make("Hopper-v5").unwrapped.model
+    for body in ("torso", "thigh", "leg", "foot"):
+        assert model.body(body).id > 0 and f"/sac/scene/{body}" in entities
+    assert "/sac/camera" in entities and "/sac/return" in entities
+    subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(path)], check=True,
+                   capture_output=True)
