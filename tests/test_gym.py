@@ -16,7 +16,7 @@ from rerun.chunk import RrdReader
 
 from conftest import ROOT, cli_main
 from harness import env as envs
-from harness import store, suite
+from harness import groupstate, store, suite
 from harness.errors import UserError
 from harness.gymenv import GymEnv
 from harness.loop import GroupSpec, RunGroup, train_group
@@ -26,19 +26,23 @@ TINY = {"hidden": 16, "batch_size": 16, "precision": "fp32", "value_episodes": 0
 
 
 class Lengths(gym.Env):
-    """Episodes of 1, 2 or 3 steps (drawn from np_random), each step paying 1: a return is its length."""
+    """Episodes of 1 to `longest` steps (drawn from np_random), each step paying 1: a return is its length."""
 
     observation_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
     action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
+    def __init__(self, longest: int = 3) -> None:
+        self.longest = longest
+
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        self.left = int(self.np_random.integers(1, 4))
-        return np.array([self.left / 3, 0.0], dtype=np.float32), {}
+        self.left = int(self.np_random.integers(1, self.longest + 1))
+        return np.array([self.left / self.longest, self.np_random.uniform()], dtype=np.float32), {}
 
     def step(self, action):
         self.left -= 1
-        return np.array([self.left / 3, float(action[0])], dtype=np.float32), 1.0, self.left == 0, False, {}
+        obs = np.array([self.left / self.longest, float(action[0])], dtype=np.float32)
+        return obs, 1.0, self.left == 0, False, {}
 
 
 class Discrete(Lengths):
@@ -46,6 +50,7 @@ class Discrete(Lengths):
 
 
 gym.register(id="HarnessTestLengths-v0", entry_point=Lengths)
+gym.register(id="HarnessTestLong-v0", entry_point=Lengths, kwargs={"longest": 40})
 gym.register(id="HarnessTestDiscrete-v0", entry_point=Discrete)
 
 
@@ -119,6 +124,68 @@ def test_episodes_of_every_length_are_evaluated_and_stored_as_played(tmp_path):
         assert set(evals["return"]) == {1.0, 2.0, 3.0}  # 1.0: an episode that ended at its first step
         expected = evals["return"].map({1.0: 1.0, 2.0: 1.99, 3.0: 1 + .99 + .99**2})
         assert np.allclose(evals["discounted_return"], expected, rtol=0, atol=1e-12)
+
+
+def test_an_episode_that_ends_within_an_action_repeat_counts_the_steps_it_played(tmp_path):
+    task = "gym:HarnessTestLengths-v0"
+    cfg = config(task, steps=200, eval_every=200, episode_steps=10, init_steps=50, action_repeat=2)
+    assert train_group(GroupSpec("repeat", "sac", task, [0], cfg, tmp_path), lambda p: None)
+    train = pd.read_parquet(store.run_dir(tmp_path, "repeat", "sac", task, 0) / "train.parquet")
+    assert (train["return"] == train["length"]).all() and set(train["length"]) == {1, 2, 3}
+
+
+def test_seeds_out_of_step_checkpoint_where_due_and_resume_exactly(tmp_path, monkeypatch):
+    # Episodes of 1 to 40 steps: the two seeds are seldom between episodes at the same step. The
+    # first checkpoint comes within an episode of its step, and a run stopped there and resumed
+    # ends as one that was never stopped.
+    task = "gym:HarnessTestLong-v0"
+    cfg = config(task, steps=400, eval_every=100, episode_steps=60, init_steps=50)
+    saved = []
+    save = groupstate.save
+    monkeypatch.setattr(groupstate, "save", lambda group: saved.append(group.step) or save(group))
+    stopped = GroupSpec("stopped", "sac", task, [0, 1], cfg, tmp_path)
+    assert not train_group(stopped, lambda p: None, should_stop=lambda: bool(saved))
+    assert 100 <= saved[0] <= 140
+    assert train_group(stopped, lambda p: None)
+    assert train_group(GroupSpec("whole", "sac", task, [0, 1], cfg, tmp_path), lambda p: None)
+    for kind in ("evals", "train"):
+        a, b = (store.load(tmp_path / name, kind).drop(columns=["wall_time_s", "steps_per_s"], errors="ignore")
+                for name in ("stopped", "whole"))
+        pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_replay_keeps_every_cut_episode_through_its_wraps(tmp_path):
+    # Checkpoints every 10 steps cut episodes often; the replay of 60 transitions wraps many
+    # times. Its last 60 transitions are each seed's last 60, as the environments played them.
+    task = "gym:HarnessTestLong-v0"
+    cfg = config(task, steps=600, eval_every=600, checkpoint_every=10, episode_steps=60, init_steps=600,
+                 replay_size=60)
+    group = RunGroup(GroupSpec("cuts", "sac", task, [0, 1], cfg, tmp_path), lambda p: None)
+    played: list[list] = [[], []]  # (obs, reward, next_obs, not_done) per step, as the env played it
+    for k, env in enumerate(group.envs):
+        reset, step, now = env.reset, env.step, {}
+
+        def reset_and_keep(reset=reset, now=now):
+            now["obs"] = reset()
+            return now["obs"]
+
+        def step_and_keep(action, k=k, step=step, now=now):
+            st = step(action)
+            played[k].append((now["obs"], st.reward, st.obs, 0.0 if st.terminal else 1.0))
+            now["obs"] = st.obs
+            return st
+        env.reset, env.step = reset_and_keep, step_and_keep
+    assert group.train_loop(lambda: False)
+    ends = len(group.files.rows["train"][0])
+    assert ends > 600 / 40  # more episodes than the lengths alone make: the cuts
+    slots = torch.tensor([i % 60 for i in range(540, 600)])
+    batch = group.replay.gather(slots.repeat(2, 1))
+    for k in range(2):
+        for j, (obs, reward, next_obs, not_done) in enumerate(played[k][540:]):
+            assert np.array_equal(batch["obs"][k, j].numpy(), obs)
+            assert batch["reward"][k, j] == reward and batch["not_done"][k, j] == not_done
+            if not_done:
+                assert np.array_equal(batch["next_obs"][k, j].numpy(), next_obs)
 
 
 def test_bad_environments_are_one_line(capsys, monkeypatch, tmp_path):
