@@ -31,3 +31,38 @@ def test_agent_learns_cartpole_balance(tmp_path, agent, steps, threshold):
     assert final - start >= 30.0
     train = pd.concat([pd.read_parquet(p) for p in (tmp_path / "learn").rglob("train.parquet")])
     assert np.isfinite(train["critic_loss"].dropna()).all()
+
+
+def random_policy_returns(task: str, seeds: list[int], episodes: int, episode_steps: int) -> float:
+    """Mean return of uniform-random actions on the seeds' own evaluation streams (their initial states)."""
+    from harness import env as envs
+
+    returns = []
+    for seed in seeds:
+        env, actions = envs.make(task, seed, "eval_env", episode_steps), np.random.default_rng(seed)
+        for _ in range(episodes):
+            env.reset()
+            total, last = 0.0, False
+            while not last:
+                st = env.step(actions.uniform(-1, 1, env.act_dim))
+                total, last = total + st.reward, st.last
+            returns.append(total)
+    return float(np.mean(returns))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task, margin", [("gym:HalfCheetah-v5", 1000.0), ("gym:Hopper-v5", 300.0)])
+def test_sac_learns_gymnasium_mujoco_above_a_random_policy(tmp_path, task, margin):
+    # The SAC paper's settings but 30k steps, 5k of them random, and 5 evaluation episodes. Where
+    # these were set, sac's final means were far above the margins (see the report of issue 43).
+    steps, episodes = 30_000, 5
+    cfg = suite.load("smoke").config("sac", task, {"steps": steps, "eval_every": steps, "eval_episodes": episodes,
+                                                   "episode_steps": 1000, "init_steps": 5000, "hidden": 256,
+                                                   "batch_size": 256, "replay_size": steps, "lr": 3e-4,
+                                                   "value_episodes": 0, "record": False, "precision": "fp32"})
+    train_group(GroupSpec("learn", "sac", task, [0, 1], cfg, tmp_path), lambda p: None)
+    evals = store.load(tmp_path / "learn")
+    final = evals.loc[evals["step"] == steps, "return"].mean()
+    random = random_policy_returns(task, [0, 1], episodes, 1000)
+    print(f"{task}: sac {final:.1f} at {steps} steps, random {random:.1f}")
+    assert final >= random + margin, f"{task}: sac {final:.1f} at {steps} steps, random {random:.1f}"

@@ -24,6 +24,19 @@ def test_dmc5_schedules_all_four_agents_on_five_tasks():
     assert s.config("sac", "walker-run")["learn_alpha"] is True
 
 
+def test_mujoco5_schedules_all_four_agents_on_gymnasiums_five_locomotion_tasks():
+    s = suite.load("mujoco5")
+    assert s.agents == ["sac", "sac-fixed", "td3", "ddpg"]
+    assert s.tasks == ["gym:HalfCheetah-v5", "gym:Hopper-v5", "gym:Walker2d-v5", "gym:Ant-v5", "gym:Humanoid-v5"]
+    cfg = s.config("td3", "gym:Humanoid-v5")
+    assert (cfg["steps"], cfg["eval_every"], cfg["eval_episodes"], cfg["episode_steps"]) == (1_000_000, 5000, 10, 1000)
+
+
+def test_a_gymnasium_task_a_suite_names_is_checked_as_it_loads(tmp_path):
+    with pytest.raises(UserError, match="unknown Gymnasium environment 'Hopper-v9'; did you mean Hopper-v5"):
+        suite.load(write(tmp_path, 'agents = ["sac"]\ntasks = ["gym:Hopper-v9"]\n'))
+
+
 def test_layers_apply_in_order(tmp_path):
     s = suite.load(write(tmp_path, BASE + """
 [settings]
