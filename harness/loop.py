@@ -15,8 +15,8 @@ import torch
 
 from agents.protocol import Agent
 from harness import checkpoint, groupstate, policy, runstate, seeding
-from harness.config import config_hash
 from harness import env as envs
+from harness.config import config_hash
 from harness.group import GroupSpec, Progress
 from harness.malloc import keep_freed_memory
 from harness.precision import autocast
