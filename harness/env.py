@@ -12,8 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.errors import UserError
-
 GYM_PREFIX = "gym:"
 
 
@@ -124,7 +122,8 @@ class Env(ABC):
 
 
 def backend(task: str) -> type[Env]:
-    """The class of the task's backend; a UserError for a name no backend takes."""
+    """The class of the task's backend: Gymnasium's for a `gym:` name, else DeepMind Control's
+    (whose `check` refuses a name it does not have)."""
     if task.startswith(GYM_PREFIX):
         from harness.gymenv import GymEnv
         return GymEnv
@@ -137,16 +136,6 @@ def check_task(task: str) -> str:
     registry), else a UserError that says what is wrong."""
     backend(task).check(task)
     return task
-
-
-def check_tasks(kind: str, names: list[str]) -> list[str]:
-    """Every name of `names` checked (`check_task`); `kind` says where they come from in errors."""
-    for name in names:
-        try:
-            check_task(name)
-        except UserError as e:
-            raise UserError(f"{kind}: {e}") from None
-    return names
 
 
 def make(task: str, seed: int, purpose: str, episode_steps: int = 1000, action_repeat: int = 1) -> Env:
