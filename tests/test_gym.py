@@ -97,6 +97,11 @@ def test_actions_are_rescaled_onto_the_environments_bounds():
     assert np.allclose(given, [[0.4] * env.act_dim, [-0.4] * env.act_dim, [0.0] * env.act_dim])
 
 
+def test_return_scales_bound_dmc_returns_and_leave_gymnasiums_unbounded():
+    assert envs.make("cartpole-swingup", 0, "eval_env", episode_steps=200).return_scale() == (0.0, 200.0)
+    assert envs.make("gym:HalfCheetah-v5", 0, "eval_env").return_scale() is None
+
+
 def test_seeded_from_our_streams_and_its_generator_state_round_trips():
     a, b = (envs.make("gym:Hopper-v5", 4, "eval_env") for _ in range(2))
     other = envs.make("gym:Hopper-v5", 4, "train_env")
