@@ -11,8 +11,8 @@ import pandas as pd
 import pytest
 
 from conftest import cli_main
-from harness import seeding, store, suite
-from harness.env import Env
+from harness import store, suite
+from harness.env import make
 from harness.loop import GroupSpec, train_group
 
 SETTINGS = {"eval_every": 4000, "eval_episodes": 3, "episode_steps": 200, "init_steps": 1000,
@@ -40,20 +40,20 @@ def test_agent_learns_cartpole_balance(tmp_path, agent, steps, threshold):
 SMOKE_MARGIN = 50.0
 
 
-def random_returns(task: str, seeds: list[int], cfg: dict, episodes: int = 10) -> np.ndarray:
-    """Uniform-random actions' returns on each seed's evaluation environment, as evaluations draw it."""
+def random_policy_returns(task: str, seeds: list[int], episodes: int, episode_steps: int,
+                          action_repeat: int = 1) -> float:
+    """Mean return of uniform-random actions on the seeds' own evaluation streams (their initial states)."""
     returns = []
     for seed in seeds:
-        env = Env(task, seeding.env_random(seed, "eval_env"), cfg["episode_steps"], cfg["action_repeat"])
-        actions = np.random.default_rng(seed)
+        env, actions = make(task, seed, "eval_env", episode_steps, action_repeat), np.random.default_rng(seed)
         for _ in range(episodes):
             env.reset()
-            total, done = 0.0, False
-            while not done:
-                step = env.step(actions.uniform(-1, 1, env.act_dim))
-                total, done = total + step.reward, step.last
+            total, last = 0.0, False
+            while not last:
+                st = env.step(actions.uniform(-1, 1, env.act_dim))
+                total, last = total + st.reward, st.last
             returns.append(total)
-    return np.array(returns)
+    return float(np.mean(returns))
 
 
 @pytest.mark.slow
@@ -65,6 +65,25 @@ def test_the_smoke_suite_shows_sac_above_a_random_policy_in_its_report(tmp_path,
     assert cli_main(monkeypatch, "report", str(tmp_path / "results" / "smoke"), "--out", str(out), "--reps", "50") == 0
     perf = pd.read_csv(out / "tables" / "performance.csv")
     sac = perf[(perf["budget"] == "final") & (perf["agent"] == "sac") & (perf["task"] == task)].iloc[0]
-    random = random_returns(task, list(range(s.seeds)), s.config("sac", task)).mean()
-    assert sac["step"] == s.config("sac", task)["steps"]
+    cfg = s.config("sac", task)
+    random = random_policy_returns(task, list(range(s.seeds)), 10, cfg["episode_steps"], cfg["action_repeat"])
+    assert sac["step"] == cfg["steps"]
     assert sac["mean"] >= random + SMOKE_MARGIN, f"sac {sac['mean']:.1f}, random {random:.1f}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task, margin", [("gym:HalfCheetah-v5", 1000.0), ("gym:Hopper-v5", 300.0)])
+def test_sac_learns_gymnasium_mujoco_above_a_random_policy(tmp_path, task, margin):
+    # The SAC paper's settings but 30k steps, 5k of them random, and 5 evaluation episodes. When
+    # written, HalfCheetah-v5's two seeds ended at a mean of 1634.6 against random's -294.4.
+    steps, episodes = 30_000, 5
+    cfg = suite.load("smoke").config("sac", task, {"steps": steps, "eval_every": steps, "eval_episodes": episodes,
+                                                   "episode_steps": 1000, "init_steps": 5000, "hidden": 256,
+                                                   "batch_size": 256, "replay_size": steps, "lr": 3e-4,
+                                                   "value_episodes": 0, "record": False, "precision": "fp32"})
+    train_group(GroupSpec("learn", "sac", task, [0, 1], cfg, tmp_path), lambda p: None)
+    evals = store.load(tmp_path / "learn")
+    final = evals.loc[evals["step"] == steps, "return"].mean()
+    random = random_policy_returns(task, [0, 1], episodes, 1000)
+    print(f"{task}: sac {final:.1f} at {steps} steps, random {random:.1f}")
+    assert final >= random + margin, f"{task}: sac {final:.1f} at {steps} steps, random {random:.1f}"
