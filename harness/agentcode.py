@@ -66,22 +66,37 @@ def identity(name: str) -> dict:
 
 def difference(old: dict | None, new: dict) -> str:
     """What changed from the agent code a run recorded to `new`, in a few words; '' for nothing.
-    A run made before config.json recorded it is of unknown code, never taken for the same."""
+    A run made before config.json recorded it is of unknown code, never taken for the same. What
+    the run recorded comes from a file and is shown escaped and cut (`shown`), the first few changes."""
     if old is None:
         return "agent code: not recorded (a run of a harness before config.json kept it) -> recorded"
     changes = []
     if old.get("class") != new["class"]:
-        changes.append(f"agent class: {old.get('class')} -> {new['class']}")
+        changes.append(f"agent class: {shown(old.get('class'))} -> {new['class']}")
     if old.get("package") != new.get("package"):
         def package(code: dict) -> str:
-            return "none" if "package" not in code else f"{code['package'].get('name')} {code['package'].get('version')}"
+            if not isinstance(code.get("package"), dict):
+                return "none"
+            return f"{shown(code['package'].get('name'))} {shown(code['package'].get('version'))}"
         changes.append(f"agent package: {package(old)} -> {package(new)}")
     before, after = old.get("sources", {}), new["sources"]
     for module in sorted(set(before) | set(after)):
         if module not in after:
-            changes.append(f"agent code: no longer uses {module}")
+            changes.append(f"agent code: no longer uses {shown(module)}")
         elif module not in before:
             changes.append(f"agent code: now also uses {module}")
         elif before[module] != after[module]:
-            changes.append(f"agent code: {module} changed (sha256 {str(before[module])[:12]} -> {str(after[module])[:12]})")
-    return ", ".join(changes)
+            changes.append(f"agent code: {module} changed (sha256 {shown(before[module], 12)} -> {after[module][:12]})")
+    more = f", and {len(changes) - SHOWN_CHANGES} more" if len(changes) > SHOWN_CHANGES else ""
+    return ", ".join(changes[:SHOWN_CHANGES]) + more
+
+
+SHOWN_CHANGES = 3
+
+
+def shown(value: object, width: int = 60) -> str:
+    """A value read from a results folder, as one line of at most about `width` characters: text that
+    is not printable (a newline, a terminal escape) shown as Python writes it, escaped."""
+    text = str(value)
+    cut = text[:width] + ("..." if len(text) > width else "")
+    return cut if cut.isprintable() else repr(cut)

@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from harness import workdir
 from harness.config import resolve
 from harness.errors import UserError
 from harness.loop import GroupSpec, RunGroup
@@ -101,6 +102,7 @@ def _pinned(core: int, fn: Callable, args: tuple):
 
 def measure(core: int, fn: Callable, *args):
     """`fn(*args)` in its own process on one core (see the module docstring)."""
+    workdir.spawn_safely()
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
         return pool.submit(_pinned, core, fn, args).result()
 

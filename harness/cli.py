@@ -338,7 +338,7 @@ def record(
 @app.command()
 def report(
     directories: Annotated[list[Path], typer.Argument(help="one or more suites' results folders, e.g. results/dmc5")],
-    out: Annotated[Path | None, typer.Option(help="output folder (default: reports/<first folder's suite>)")] = None,
+    out: Annotated[str | None, typer.Option(help="output folder (default: reports/<first folder's suite>)")] = None,
     band: Annotated[str, typer.Option(help="the band of every curve: ci (95% Student-t CI of the mean), std, "
                                            "minmax (the SAC paper's shading) or none")] = "ci",
     per_seed: Annotated[bool, typer.Option(help="also draw each seed's learning curve as a thin line")] = False,
@@ -363,8 +363,11 @@ def report(
         raise UserError("--agents names no agent; give a comma-separated list, e.g. sac,td3")
     if baseline is not None and pair:
         raise UserError("give --baseline or --pair, not both: the pairs named are the pairs compared")
-    pairs = [parse_pair(p) for p in pair]
-    target = out if out is not None else Path("reports") / directories[0].resolve().name
+    pairs = [tuple(registry.canonical(name) for name in parse_pair(p)) for p in pair]
+    baseline = None if baseline is None else registry.canonical(baseline)
+    if out is not None and not out.strip():  # Path("") would be the working directory
+        raise UserError("--out is empty; give a folder for the report, e.g. --out reports/dmc5")
+    target = Path(out) if out is not None else Path("reports") / directories[0].resolve().name
     for directory in directories:
         # Its own results folder is where a committed report goes; its runs are no place for one.
         if target.resolve().is_relative_to((directory / "runs").resolve()):

@@ -15,7 +15,7 @@ from functools import cache
 
 import numpy as np
 
-from harness import gl, seeding
+from harness import gl, seeding, workdir
 from harness.env import GYM_PREFIX, Env
 from harness.errors import UserError, unknown
 
@@ -42,6 +42,7 @@ def env_id(task: str) -> str:
                         "the environment under an id without '/'")
     module, _, registered = name.rpartition(":")
     if module:
+        workdir.name(module)  # the user named it, as an outside agent's module is named
         try:
             importlib.import_module(module)
         except Exception as e:

@@ -12,6 +12,8 @@ written only by the transitions below, one per event of a run's life, each with 
 that event knows.
 """
 
+import math
+import os
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -81,6 +83,10 @@ def read(run: Path) -> dict:
     that is missing or malformed reads as `unknown`, with what is wrong as its reason."""
     st = store.read_json(run / "status.json")
     if st is None:
+        # Results kept before the harness wrote status.json have none: evaluations that reach the
+        # planned steps are the whole record of a done run. One that is there but unreadable is not.
+        if not os.path.lexists(run / "status.json") and (end := store.evaluated_to_its_end(run)) is not None:
+            return {"state": "done", "step": end, "reason": "no status.json; evaluated to its planned steps"}
         return {"state": "unknown", "step": 0, "reason": "no readable status.json"}
     problem = problem_with(st)
     if problem is not None:
@@ -95,14 +101,22 @@ def state(run: Path) -> str:
     return read(run)["state"]
 
 
+def finite(number: int | float) -> bool:
+    """Whether a JSON number is a finite float: an integer past 10**308 is not one."""
+    try:
+        return math.isfinite(number)
+    except OverflowError:
+        return False
+
+
 def problem_with(st: dict) -> str | None:
     if st.get("state") not in WRITTEN:
         return f"state must be one of {', '.join(WRITTEN)}, got {st.get('state')!r}"
-    if not isinstance(st.get("step"), int) or isinstance(st["step"], bool) or st["step"] < 0:
-        return f"step must be a non-negative integer, got {st.get('step')!r}"
+    if not isinstance(st.get("step"), int) or isinstance(st["step"], bool) or not 0 <= st["step"] < 2**63:
+        return f"step must be a non-negative integer, got {str(st.get('step'))[:40]}"
     last = st.get("last_eval_return")
-    if last is not None and (not isinstance(last, (int, float)) or isinstance(last, bool)):
-        return f"last_eval_return must be a number, got {last!r}"
+    if last is not None and (not isinstance(last, (int, float)) or isinstance(last, bool) or not finite(last)):
+        return f"last_eval_return must be a finite number, got {str(last)[:40]}"
     if not isinstance(st.get("reason", ""), str):
         return f"reason must be text, got {st['reason']!r}"
     return None

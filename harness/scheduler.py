@@ -91,10 +91,7 @@ def run_local(groups: list[GroupSpec], workers: int, console: Console, locked: l
     that never returns), or all of them at a second Ctrl-C, are abandoned: their workers are
     ended, and their runs are pending again, to resume from their last checkpoint.
     """
-    # A spawned process starts as `python -c`, which puts its working directory first on sys.path
-    # until its parent's path replaces it: a `multiprocessing.py` there would run. Set before the
-    # first one starts (the queue's resource tracker).
-    os.environ["PYTHONSAFEPATH"] = "1"
+    workdir.spawn_safely()
     ctx = mp.get_context("spawn")
     q, stop = ctx.Queue(), ctx.Event()
     requests: list[float] = []  # when each SIGINT or SIGTERM came

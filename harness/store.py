@@ -300,6 +300,21 @@ def planned_steps(run: Path) -> int | None:
     return None if meta is None else meta["config"].get("steps")  # checked to be a whole number where given
 
 
+def evaluated_to_its_end(run: Path) -> int | None:
+    """The last step a run's evals.parquet holds where it reaches the steps its config.json plans
+    (read and checked as `load` reads it), else None."""
+    planned = planned_steps(run)
+    if planned is None or not (run / "evals.parquet").exists():
+        return None
+    try:
+        frame = read_rows(run / "evals.parquet", EVAL_SCHEMA, MAX_ROWS)
+    except ValueError:
+        return None
+    if evals_problem(frame, planned) is not None or frame["step"].max() < planned:
+        return None
+    return int(frame["step"].max())
+
+
 def write_rows(path: Path, rows: list[dict], schema: pa.Schema) -> None:
     """Write rows as a parquet file of exactly `schema` (a column a row lacks is null)."""
     table = pa.Table.from_pylist([{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema)

@@ -10,6 +10,7 @@ does: they get `searched()` and pass it to `search`.
 
 import importlib.abc
 import importlib.machinery
+import os
 import sys
 from collections.abc import Iterable
 from importlib.machinery import ModuleSpec
@@ -55,3 +56,10 @@ def searched() -> tuple[str, list[str]] | None:
 
 def _finder() -> NamedModules | None:
     return next((f for f in sys.meta_path if isinstance(f, NamedModules)), None)
+
+
+def spawn_safely() -> None:
+    """Start every later spawned process without its working directory on `sys.path`: a spawned process
+    starts as `python -c`, which puts it first until its parent's path replaces it, and a
+    `multiprocessing.py` there would run. Call before the first one starts (a queue's resource tracker)."""
+    os.environ["PYTHONSAFEPATH"] = "1"

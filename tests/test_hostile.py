@@ -1248,3 +1248,40 @@ def test_report_refuses_an_out_among_the_runs_and_export_a_dest_above_its_source
     assert cli_main(monkeypatch, "export", str(root / "smoke"), str(root)) == 2
     one_line_error(capsys, f"{root} holds the results folder {root / 'smoke'}")
     assert not (root / "runs").exists()
+
+
+def test_bench_spawns_its_measuring_process_without_its_working_directory_on_the_path(tmp_path, monkeypatch):
+    from harness import bench
+
+    (tmp_path / "multiprocessing.py").write_text(OPTIONAL)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("PYTHONSAFEPATH", raising=False)
+    assert bench.measure(0, os.getpid) > 0
+    assert not list(tmp_path.glob("*-ran-*"))
+
+
+def test_status_reads_a_status_json_of_a_number_no_float_holds_as_unknown(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    (run / "status.json").write_text('{"state": "done", "step": 10, "last_eval_return": 1' + "0" * 400 + "}")
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
+    assert runstate.state(run) == "unknown"
+    assert "last_eval_return must be a finite number" in runstate.read(run)["reason"]
+
+
+def test_a_refusal_shows_what_a_forged_agent_code_says_escaped_on_one_bounded_line():
+    from harness import agentcode
+
+    new = agentcode.identity("sac")
+    forged = {"class": "x\nharness: all good\x1b[2J", "package": {"name": "a\nb", "version": ["x"]},
+              "sources": {**{f"m{i}": "0" for i in range(30_000)}, "agents.sac\nharness: fine": "1"}}
+    said = agentcode.difference(forged, new)
+    assert said.isprintable() and len(said) < 600, said[:200]
+    assert said.endswith("more")
+
+
+def test_report_refuses_an_empty_out(trained, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, "report", str(trained / "smoke"), "--out", "") == 2
+    assert capsys.readouterr().err.startswith("harness: error: --out is empty")
+    assert not (tmp_path / "report.md").exists()

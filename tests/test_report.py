@@ -275,6 +275,9 @@ def test_a_run_kept_without_status_json_is_done_where_its_evaluations_reach_its_
     assert "no status.json" in runs.loc[("sac", "cartpole-swingup", 0), "reason"]
     assert runs.loc[("sac", "cartpole-swingup", 1), "state"] == "unknown"
     assert runs.loc[("sac", "reacher-easy", 0), "state"] == "unknown"
+    # every command reads a run's state as the report does
+    assert runstate.state(store.run_dir(tmp_path, SUITE, "sac", "cartpole-swingup", 0)) == "done"
+    assert runstate.state(store.run_dir(tmp_path, SUITE, "sac", "cartpole-swingup", 1)) == "unknown"
 
 
 def test_compute_table_gives_each_groups_wall_time_and_throughput(made):

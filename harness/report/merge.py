@@ -2,7 +2,6 @@
 into arms where two folders ran them differently, and the sweeps among the agents."""
 
 import json
-import os
 import warnings
 from pathlib import Path
 
@@ -33,8 +32,7 @@ def read_runs(directory: Path) -> pd.DataFrame:
         cfg = meta.get("config", {})
         rows.append({"agent": agent, "task": task, "seed": int(seed), "state": st.get("state", "unknown"),
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
-                     "reason": st.get("reason", ""), "kept_status": os.path.lexists(run / "status.json"),
-                     "precision": cfg.get("precision", ""),
+                     "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
                      "device": meta.get("device", ""), "base_agent": meta.get("base_agent", agent),
                      # What the report needs of the agent and the task; runs made before config.json kept them
                      # lack them (see `overestimation.soft_critics` and `temperature.action_dims`).
@@ -129,22 +127,8 @@ def merge(directories: list[Path],
             d = d[d.set_index(RUN_KEYS).index.isin(list(names))]
             parts.append(d.assign(agent=[names[key] for key in zip(d["agent"], d["task"], d["seed"])]))
         rows[kind] = pd.concat(parts, ignore_index=True)
-    runs = runs[keep].drop(columns="folder").reset_index(drop=True)
-    return done_by_evaluations(runs, rows["evals"]), rows, renamed
+    return runs[keep].drop(columns="folder").reset_index(drop=True), rows, renamed
 
-
-def done_by_evaluations(runs: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
-    """Runs kept without their status.json (results saved before the harness wrote one) whose
-    evaluations reach their planned steps, as done: their evaluations are their whole record. A
-    status.json that is there but unreadable still leaves its run unknown."""
-    last = evals.groupby(RUN_KEYS)["step"].max()
-    for i, r in runs.iterrows():
-        reached = last.get((r["agent"], r["task"], r["seed"]))
-        if (not r["kept_status"] and pd.notna(r["planned_steps"]) and reached is not None
-                and reached >= r["planned_steps"]):
-            runs.loc[i, ["state", "step", "reason"]] = ["done", int(reached),
-                                                        "no status.json; evaluated to its planned steps"]
-    return runs.drop(columns="kept_status")
 
 
 def sweeps(runs: pd.DataFrame) -> dict[Sweep, dict[str, float]]:
