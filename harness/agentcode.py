@@ -10,7 +10,9 @@ code is the git commit config.json records beside it; torch's and the other libr
 versions.
 """
 
+import ast
 import hashlib
+import importlib.util
 import inspect
 import sys
 from pathlib import Path
@@ -28,28 +30,65 @@ def top(module: str) -> str:
 
 def modules(cls: type) -> list[str]:
     """The modules `cls` is made of: those of the class and of its bases, then, in each such
-    module's own package, every module it takes a module, class or function from, and so on
-    (agents.sac's agents.nets and agents.params); never `NOT_HASHED`'s. A module of another
+    module's own package, every module it imports (read from its source, so that `from mypkg.consts
+    import SCALE` and an import inside a function count) or takes a module, class or function from,
+    and so on (agents.sac's agents.nets and agents.params); and the packages that hold them, whose
+    `__init__` runs first, without what those import. Never `NOT_HASHED`'s. A module of another
     package that the code imports without subclassing from it is that package's version's to say."""
     found: list[str] = []
     todo = [c.__module__ for c in cls.__mro__]
     while todo:
         name = todo.pop()
-        module = sys.modules.get(name)
-        if name in found or top(name) in NOT_HASHED or module is None:
+        if name in found or top(name) in NOT_HASHED or path_of(name) is None:
             continue
         found.append(name)
-        for value in vars(module).values():
-            used = value.__name__ if inspect.ismodule(value) else (
-                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None)
-            if isinstance(used, str) and top(used) == top(name):
-                todo.append(used)
-    return sorted(found)
+        module = sys.modules.get(name)
+        used = set(imports(name))
+        for value in vars(module).values() if module is not None else ():
+            used.add(value.__name__ if inspect.ismodule(value) else (
+                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None))
+        todo += [u for u in used if isinstance(u, str) and top(u) == top(name)]
+    packages = {".".join(name.split(".")[:i]) for name in found for i in range(1, name.count(".") + 1)}
+    return sorted(set(found) | {p for p in packages if path_of(p) is not None})
+
+
+def imports(name: str) -> list[str]:
+    """The modules the source of module `name` imports, and `package.name` for each name a
+    `from package import name` takes (a submodule, where it is one), relative imports resolved."""
+    path = path_of(name)
+    try:
+        tree = ast.parse(Path(path).read_bytes()) if path else None
+    except (OSError, SyntaxError, ValueError):
+        return []
+    package = name if Path(path or "").name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(tree) if tree else ():
+        if isinstance(node, ast.Import):
+            out += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            try:
+                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+            except (ImportError, ValueError):
+                continue
+            out += [base, *(f"{base}.{alias.name}" for alias in node.names)]
+    return out
+
+
+def path_of(module: str) -> str | None:
+    """The file of a module, loaded or not (a `from x import name` whose name is no module has none)."""
+    loaded = sys.modules.get(module)
+    if loaded is not None:
+        return getattr(loaded, "__file__", None)
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        return None
+    return spec.origin if spec is not None and spec.has_location else None
 
 
 def digest(module: str) -> str | None:
     """sha256 of the module's file, or None for a module without one (a namespace package)."""
-    path = getattr(sys.modules[module], "__file__", None)
+    path = path_of(module)
     return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
 
 

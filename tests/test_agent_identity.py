@@ -158,3 +158,33 @@ def test_every_run_of_another_configuration_is_named_in_one_line(tmp_path):
 ])
 def test_agent_code_that_the_harness_does_not_write_is_refused(code, said):
     assert store.config_problem({"config": {}, "agent_code": code}) == said
+
+
+def test_the_code_hashed_holds_the_modules_a_class_imports_constants_from_and_its_package(tmp_path, monkeypatch):
+    from harness import agentcode
+
+    pkg = tmp_path / "scaled_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("from scaled_pkg.impl import Scaled\n")
+    (pkg / "consts.py").write_text("SCALE = 0.5\n")
+    (pkg / "later.py").write_text("FACTOR = 2\n")
+    (pkg / "impl.py").write_text('''from agents import sac
+from scaled_pkg.consts import SCALE
+
+
+class Scaled(sac.SAC):
+    """SAC with a scaled target entropy"""
+
+    PARAMS = sac.PARAMS
+
+    def factor(self):
+        from .later import FACTOR
+        return SCALE * FACTOR
+''')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in [m for m in sys.modules if m.startswith("scaled_pkg")]:
+        monkeypatch.delitem(sys.modules, name)
+    code = agentcode.identity("scaled_pkg.impl:Scaled")
+    assert {"scaled_pkg", "scaled_pkg.impl", "scaled_pkg.consts", "scaled_pkg.later"} <= set(code["sources"])
+    (pkg / "consts.py").write_text("SCALE = 2.0\n")
+    assert "scaled_pkg.consts changed" in agentcode.difference(code, agentcode.identity("scaled_pkg.impl:Scaled"))

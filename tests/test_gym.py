@@ -18,7 +18,6 @@ from conftest import ROOT, cli_main
 from harness import env as envs
 from harness import groupstate, store, suite
 from harness.errors import UserError
-from harness.gymenv import GymEnv
 from harness.loop import GroupSpec, RunGroup, train_group
 
 EXAMPLES = ROOT / "docs" / "examples"
