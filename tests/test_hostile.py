@@ -194,7 +194,7 @@ def test_a_parquet_with_values_no_run_writes_is_left_out_with_a_warning(trained,
 @pytest.mark.parametrize("content, reason", [
     ('{"state": 3, "step": 0}', "state must be one of"),
     ('{"state": "done", "step": "many"}', "step must be a non-negative integer"),
-    ('{"state": "done", "step": 1, "last_eval_return": "high"}', "last_eval_return must be a number"),
+    ('{"state": "done", "step": 1, "last_eval_return": "high"}', "last_eval_return must be a finite number"),
     ('[1, 2]', "no readable status.json"),
     ('{"state": "do', "no readable status.json"),
 ])

@@ -72,6 +72,7 @@ def test_the_smoke_suite_shows_sac_above_a_random_policy_in_its_report(tmp_path,
 
 
 @pytest.mark.slow
+@pytest.mark.long  # about 12 min a task on 2 idle cores (estimated): past what CI's test run can hold
 @pytest.mark.parametrize("task, margin", [("gym:HalfCheetah-v5", 1000.0), ("gym:Hopper-v5", 300.0)])
 def test_sac_learns_gymnasium_mujoco_above_a_random_policy(tmp_path, task, margin):
     # The SAC paper's settings but 30k steps, 5k of them random, and 5 evaluation episodes. When
