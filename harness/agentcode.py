@@ -19,6 +19,7 @@ from pathlib import Path
 
 from agents import AGENTS
 from harness import registry
+from harness.untrusted import shown
 
 # Code a version stands for, never hashed: Python's own modules, and torch's.
 NOT_HASHED = frozenset(sys.stdlib_module_names) | {"builtins", "torch"}
@@ -132,10 +133,3 @@ def difference(old: dict | None, new: dict) -> str:
 
 SHOWN_CHANGES = 3
 
-
-def shown(value: object, width: int = 60) -> str:
-    """A value read from a results folder, as one line of at most about `width` characters: text that
-    is not printable (a newline, a terminal escape) shown as Python writes it, escaped."""
-    text = str(value)
-    cut = text[:width] + ("..." if len(text) > width else "")
-    return cut if cut.isprintable() else repr(cut)

@@ -11,8 +11,10 @@ import typer
 from typer._click.exceptions import UsageError as ClickUsageError  # typer's own click: pinned in pyproject.toml
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from harness import runstate, store
+from harness.untrusted import shown
 from harness.errors import UserError, unknown
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, no_args_is_help=True,
@@ -271,7 +273,7 @@ def status(directory: Annotated[Path, typer.Argument(help="a suite's results fol
         agent, task, seed = store.run_id(run)
         last = st.get("last_eval_return")
         table.add_row(agent, task, str(seed), st["state"], f"{st['step']:,}",
-                      "-" if last is None else f"{last:.1f}", st.get("reason", "")[:80])
+                      "-" if last is None else f"{last:.1f}", Text(shown(st.get("reason", ""), 80)))
         counts[st["state"]] = counts.get(st["state"], 0) + 1
     console.print(table)
     console.print(", ".join(f"{v} {k}" for k, v in sorted(counts.items())))

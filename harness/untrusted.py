@@ -120,3 +120,11 @@ def load_toml(path: Path) -> dict:
 def load_parquet(path: Path) -> pa.Table:
     """A parquet file's table: `Refused`, or a pyarrow.ArrowException where it is not parquet."""
     return pq.read_table(pa.BufferReader(read(path, DATA_LIMIT)))
+
+
+def shown(value: object, width: int = 60) -> str:
+    """A value read from a results folder, as one line of at most about `width` characters: text that
+    is not printable (a newline, a terminal escape) shown as Python writes it, escaped."""
+    text = str(value)
+    cut = text[:width] + ("..." if len(text) > width else "")
+    return cut if cut.isprintable() else repr(cut)

@@ -1285,3 +1285,16 @@ def test_report_refuses_an_empty_out(trained, tmp_path, monkeypatch, capsys):
     assert cli_main(monkeypatch, "report", str(trained / "smoke"), "--out", "") == 2
     assert capsys.readouterr().err.startswith("harness: error: --out is empty")
     assert not (tmp_path / "report.md").exists()
+
+
+def test_status_shows_a_forged_reason_escaped_on_its_row(trained, tmp_path, monkeypatch, capsys):
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    store.write_json(run / "status.json", {"state": "failed", "step": 10,
+                                           "reason": "\x1b]0;PWNED\x07\x1b[31mRED\nsecond line\x1b[2J [bold]x"})
+    capsys.readouterr()
+    assert cli_main(monkeypatch, "status", str(root / "smoke")) == 0
+    out = capsys.readouterr().out
+    # the table's own styles are escape codes too: what must not pass is the file's
+    assert "\x07" not in out and "\x1b]0;" not in out and "\x1b[2J" not in out
+    assert "\\x1b]0;PWNED\\x07" in out
