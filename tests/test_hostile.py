@@ -155,13 +155,19 @@ def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
 
 # -- 3. broken files are named in one line, and the command goes on where it can ----------------
 
-def test_a_truncated_parquet_is_left_out_of_the_report_with_a_warning(trained, tmp_path):
+def two_seeds(trained, tmp_path) -> tuple[Path, Path]:
+    """A copy of `trained` with seed 0 copied as a seed 1, so that a report has a run left when seed 0's
+    is left out; returns the copy's root and seed 0's evals.parquet, to break."""
     root = copy_of(trained, tmp_path)
     second = store.run_dir(root, "smoke", "sac", TASK, 1)
     shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
     evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
     store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
-    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    return root, store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+
+
+def test_a_truncated_parquet_is_left_out_of_the_report_with_a_warning(trained, tmp_path):
+    root, path = two_seeds(trained, tmp_path)
     path.write_bytes(path.read_bytes()[:100])
     with pytest.warns(UserWarning, match="evals.parquet: unreadable parquet"):
         rows = store.load(root / "smoke", "evals")
@@ -1223,12 +1229,7 @@ def test_export_bounds_a_json_file_by_what_a_json_read_takes(trained, tmp_path, 
     (lambda rows: rows.head(0), "no rows"),
 ], ids=["negative", "2^62", "repeated", "empty"])
 def test_evaluations_outside_the_runs_steps_or_twice_are_left_out_with_a_warning(trained, tmp_path, change, said):
-    root = copy_of(trained, tmp_path)
-    second = store.run_dir(root, "smoke", "sac", TASK, 1)
-    shutil.copytree(store.run_dir(root, "smoke", "sac", TASK, 0), second)
-    evals = pd.read_parquet(second / "evals.parquet").assign(seed=1)
-    store.write_rows(second / "evals.parquet", evals.to_dict("records"), store.EVAL_SCHEMA)
-    path = store.run_dir(root, "smoke", "sac", TASK, 0) / "evals.parquet"
+    root, path = two_seeds(trained, tmp_path)
     store.write_rows(path, change(pd.read_parquet(path)).to_dict("records"), store.EVAL_SCHEMA)
     with pytest.warns(UserWarning, match=re.escape(f"{path}: {said}")):
         kept = store.load(root / "smoke", "evals")

@@ -32,12 +32,17 @@ class TwiceQ(sac.SAC):
 '''
 
 
-def test_train_parquet_keeps_every_metric_the_agent_declares(tmp_path, monkeypatch):
-    (tmp_path / "twice_q.py").write_text(TWICE_Q)
+def outside_spec(tmp_path, monkeypatch, module: str, source: str, cls: str) -> GroupSpec:
+    """A one-seed group of the outside agent `module:cls`, its module written from `source` into tmp_path."""
+    (tmp_path / f"{module}.py").write_text(source)
     monkeypatch.syspath_prepend(str(tmp_path))
     s = suite.load("smoke")
-    agent = s.adopt("twice_q:TwiceQ")
-    spec = GroupSpec("smoke", agent, TASK, [0], s.config(agent, TASK, TINY), tmp_path / "results", base=s.base(agent))
+    agent = s.adopt(f"{module}:{cls}")
+    return GroupSpec("smoke", agent, TASK, [0], s.config(agent, TASK, TINY), tmp_path / "results", base=s.base(agent))
+
+
+def test_train_parquet_keeps_every_metric_the_agent_declares(tmp_path, monkeypatch):
+    spec = outside_spec(tmp_path, monkeypatch, "twice_q", TWICE_Q, "TwiceQ")
     assert train_group(spec, lambda p: None)
     path = spec.run_dir(0) / "train.parquet"
     learned = pd.read_parquet(path).dropna(subset=["q"])
@@ -60,15 +65,11 @@ class Spread(sac.SAC):
 
 
 def test_an_agents_own_metrics_land_in_columns_named_after_it_and_survive_a_resume(tmp_path, monkeypatch):
-    (tmp_path / "own_metrics.py").write_text(OWN_METRICS)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    s = suite.load("smoke")
-    agent = s.adopt("own_metrics:Spread")
-    spec = GroupSpec("smoke", agent, TASK, [0], s.config(agent, TASK, TINY), tmp_path / "results", base=s.base(agent))
+    spec = outside_spec(tmp_path, monkeypatch, "own_metrics", OWN_METRICS, "Spread")
     assert not train_group(spec, lambda p: None, should_stop=lambda: True)  # stopped after its first episode
     assert train_group(spec, lambda p: None)
     train = pd.read_parquet(spec.run_dir(0) / "train.parquet")
-    half, own_return = f"{agent}/half_q", f"{agent}/return"
+    half, own_return = f"{spec.agent}/half_q", f"{spec.agent}/return"
     assert list(train.columns)[-4:] == [half, own_return, "steps_per_s", "wall_time_s"]
     learned = train.dropna(subset=["q"])
     assert len(learned) == 3 and (learned[half] == learned["q"] / 2).all()
