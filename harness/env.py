@@ -116,8 +116,8 @@ class Env(ABC):
         raise RuntimeError(f"{self.task} renders no camera frames")
 
     def return_scale(self) -> tuple[float, float] | None:
-        """(lowest, highest) return an episode can have, for a report's normalisation; None where
-        the task's returns are unbounded (normalise by a published reference instead)."""
+        """(lowest, highest) return an episode can have, which config.json records for a report's
+        normalisation of a task without published anchors; None where the returns are unbounded."""
         return None
 
 

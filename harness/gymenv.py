@@ -133,6 +133,12 @@ class GymEnv(Env):
             return frame
         return self.camera.render("rgb_array")
 
+    def return_scale(self) -> tuple[float, float] | None:
+        """The `return_scale` (lowest, highest return of an episode) an environment of your own may
+        declare as an attribute; Gymnasium's own declare none, their returns being unbounded."""
+        scale = getattr(self.gym.unwrapped, "return_scale", None)
+        return None if scale is None else (float(scale[0]), float(scale[1]))
+
     def rng_state(self) -> list:
         """The generator's state as JSON text: PCG64's 128-bit integers do not fit a tensor."""
         return [json.dumps(self.gym.unwrapped.np_random.bit_generator.state)]

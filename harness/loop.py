@@ -94,7 +94,8 @@ class RunGroup:
         self.explore_gens = seeding.generators(seeds, "explore")
         self.cast = autocast(cfg, self.device)
         self.hash = config_hash(cfg)
-        self.files = RunFiles(spec, self.hash, self.obs_dim, self.act_dim, self.evaluations.protocol())
+        self.files = RunFiles(spec, self.hash, self.obs_dim, self.act_dim, self.evaluations.protocol(),
+                              self.envs[0].return_scale())
         self.step = 0
         self.episodes = [0] * self.n
         self.failed: dict[int, dict] = {}  # lane -> {"step", "reason"}

@@ -1,14 +1,21 @@
-"""Published DeepMind Control returns shipped with the harness (harness/data/published_returns.csv).
+"""Published returns shipped with the harness (harness/data/published_returns.csv), of DeepMind
+Control tasks and of Gymnasium's MuJoCo tasks.
 
 Each row is one number someone published: mean return across their seeds at some environment
 step, with its source, licence, notes and protocol (`PROTOCOL`). `agent` maps their algorithm onto
-ours (empty where no agent of ours matches, e.g. D4PG).
+ours (empty where no agent of ours matches, e.g. D4PG). A Gymnasium row's `task` is the environment
+at the version it was measured on (`gym:Hopper-v3`); `for_tasks` holds it against our runs of any
+version of that environment, and `protocol_differences` flags a version that is not ours.
 """
+
+import re
 
 from importlib import resources
 
 import numpy as np
 import pandas as pd
+
+from harness.env import GYM_PREFIX
 
 # How a row's number was measured, as its source says ("unknown" where it does not): an evaluation
 # or a logged episode, the episodes per seed it averages, the evaluation policy, the action repeat,
@@ -16,6 +23,12 @@ import pandas as pd
 PROTOCOL = {"measure": "measure", "episodes": "episodes", "policy": "policy", "action_repeat": "action repeat",
             "step_unit": "steps"}
 UNKNOWN = "unknown"
+VERSION = re.compile(r"-v\d+$")
+
+
+def family(task: str) -> str:
+    """A task's name without its environment version: `gym:Hopper-v5` -> `gym:Hopper`; a DMC task's is itself."""
+    return VERSION.sub("", task) if task.startswith(GYM_PREFIX) else task
 
 
 def load() -> pd.DataFrame:
@@ -46,11 +59,21 @@ def republished(df: pd.DataFrame) -> pd.Series:
     return dropped
 
 
+def for_tasks(refs: pd.DataFrame, tasks) -> pd.DataFrame:
+    """The rows held against our `tasks`, with `task` set to ours and `measured_on` to the row's own:
+    a DMC task's rows by name, a Gymnasium task's those of its environment at every version."""
+    parts = [refs[refs["task"].map(family) == family(task)].assign(measured_on=lambda d: d["task"], task=task)
+             for task in sorted(set(tasks))]
+    return pd.concat(parts, ignore_index=True) if parts else refs.assign(measured_on=refs["task"]).iloc[:0]
+
+
 def protocol_differences(row: pd.Series | dict, ours: dict[str, str]) -> list[str]:
     """The protocol fields where a published row differs from ours or is not stated ('?'), e.g.
-    ['logged episode', '1 episode', 'policy ?', 'action repeat ?']: what a reader must weigh before
-    comparing the two numbers."""
-    out = []
+    ['measured on v3', 'logged episode', '1 episode', 'policy ?', 'action repeat ?']: what a reader must
+    weigh before comparing the two numbers. The first is the environment's version, where the row
+    was measured on another than the task it is held against (`for_tasks`)."""
+    measured = row.get("measured_on", row["task"])
+    out = [f"measured on {measured.rsplit('-', 1)[-1]}"] if measured != row["task"] else []
     for key, name in PROTOCOL.items():
         theirs = row[key]
         if theirs == UNKNOWN:

@@ -18,8 +18,9 @@ class RunFiles:
     """Every seed's rows, `rows[kind][lane]` for kind evals, train and values, which the loop adds
     to and a checkpoint keeps, and the files they are written to."""
 
-    def __init__(self, spec: GroupSpec, config_hash: str, obs_dim: int, act_dim: int, value_protocol: str) -> None:
-        self.spec, self.hash = spec, config_hash
+    def __init__(self, spec: GroupSpec, config_hash: str, obs_dim: int, act_dim: int, value_protocol: str,
+                 return_scale: tuple[float, float] | None) -> None:
+        self.spec, self.hash, self.return_scale = spec, config_hash, return_scale
         self.obs_dim, self.act_dim, self.value_protocol = obs_dim, act_dim, value_protocol
         self.owner = canonical(spec.base or spec.agent)  # whose name an own metric's column takes
         self.schemas = {"evals": store.EVAL_SCHEMA, "train": store.train_schema(spec.agent_spec.cls.train_metrics),
@@ -60,7 +61,7 @@ class RunFiles:
                 "group_seeds": spec.seeds, "config": cfg, "config_hash": self.hash,
                 # What a report needs of the agent and the task, so that it needs neither's code.
                 "soft_critic": bool(spec.agent_spec.cls.soft_value), "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                "agent_code": code,
+                "return_scale": self.return_scale, "agent_code": code,
                 "versions": store.versions(), "git_commit": start["git_commit"], "device": spec.device,
                 "protocol": {
                     "eval_episodes": cfg["eval_episodes"], "eval_every": cfg["eval_every"],

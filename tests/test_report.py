@@ -18,6 +18,7 @@ from harness.report.bands import bandless, bandless_note, curve
 from harness.report.builtin import ordered
 from harness.report.curves import learning_curves_figure, published_entries
 from harness.report.merge import merge, read_runs
+from harness.report.normalisation import Normalisation, dmc, normalisation
 from harness.report.overestimation import soft_critics
 from harness.report.pairs import pairs_table
 from harness.report.protocol import protocol_text, run_protocol, shared_protocol
@@ -36,6 +37,11 @@ PROTOCOL = {"eval_episodes": EPISODES, "eval_action": "deterministic (tanh of th
 OURS = run_protocol({"config": CONFIG, "protocol": PROTOCOL})
 START = {"time": "2026-01-01T00:00:00+00:00", "git_commit": "0123456789abcdef", "machine": {"cpu": "test cpu"}}
 RESUMED = 300_000  # sac/cartpole-swingup's second start; sac/reacher-easy's seeds 2-3 have only this one on record
+
+
+def dmc_norm(frame: pd.DataFrame) -> Normalisation:
+    """Every task of `frame` anchored as a DMC task of 1000 steps is."""
+    return Normalisation({t: dmc(1000) for t in frame["task"].unique()}, {})
 
 
 def episode_return(agent: str, task: str, seed: int, step: int, episode: int) -> float:
@@ -191,9 +197,9 @@ def test_value_episodes_are_scored_as_evaluation_episodes_are():
 
 def test_aggregates_are_deterministic_under_a_seed(suite):
     scores = seed_scores(store.load(suite, "evals"))
-    a, b = aggregate_table(scores, 5, 200), aggregate_table(scores, 5, 200)
+    a, b = aggregate_table(scores, dmc_norm(scores), 5, 200), aggregate_table(scores, dmc_norm(scores), 5, 200)
     pd.testing.assert_frame_equal(a, b)
-    assert not a["ci_low"].equals(aggregate_table(scores, 6, 200)["ci_low"])
+    assert not a["ci_low"].equals(aggregate_table(scores, dmc_norm(scores), 6, 200)["ci_low"])
 
 
 BAND_SEEDS = pd.DataFrame({"step": [0, 0, 0], "return": [1.0, 2.0, 6.0]})  # mean 3, sample std sqrt(7)
@@ -381,7 +387,7 @@ def style(ylim: str = "task") -> Style:
 
 
 def test_learning_curves_fill_every_slot_with_a_panel_or_the_key():
-    fig = learning_curves_figure(rising(FIVE), reference.load(), style(), per_seed=False)
+    fig = learning_curves_figure(rising(FIVE), reference.load(), style(), per_seed=False, norm=dmc_norm(rising(FIVE)))
     drawn = [ax for ax in fig.axes if ax.lines or ax.collections]
     keys = [ax for ax in fig.axes if ax.get_legend() is not None]
     assert all(ax.get_visible() for ax in fig.axes)
@@ -393,7 +399,7 @@ def test_learning_curves_fill_every_slot_with_a_panel_or_the_key():
 def test_one_task_with_a_long_key_below_keeps_a_panel_of_the_usual_height():
     # cheetah-run alone, with the published sources beside it: the key below it runs to ten lines.
     curves = rising({"cheetah-run": 300.0})
-    fig = learning_curves_figure(curves, reference.load(), style(), per_seed=False)
+    fig = learning_curves_figure(curves, reference.load(), style(), per_seed=False, norm=dmc_norm(curves))
     fig.draw_without_rendering()
     panel = next(ax for ax in fig.axes if ax.lines and ax.get_title() == "cheetah-run")
     assert panel.get_position().height * fig.get_figheight() > 2.0  # inches; it was squashed to under 1
@@ -404,7 +410,7 @@ def test_the_y_range_is_per_task_or_fixed_and_a_tiny_range_says_so():
     tiny = {task for task, top in FIVE.items() if top < TINY_SPAN}  # the others span many times more
     assert tiny == {"humanoid-walk"}
     for ylim in YLIMS:
-        fig = learning_curves_figure(rising(FIVE), no_refs, style(ylim), per_seed=False)
+        fig = learning_curves_figure(rising(FIVE), no_refs, style(ylim), per_seed=False, norm=dmc_norm(rising(FIVE)))
         panels = {ax.get_title().splitlines()[0]: ax for ax in fig.axes if ax.lines}
         assert set(panels) == set(FIVE)
         for task, ax in panels.items():
@@ -584,7 +590,7 @@ def test_a_curve_fewer_than_3_seeds_reached_is_named_and_drawn_seed_by_seed():
     assert bandless(scores, "std") == bandless(scores, "ci") == ["td3 on walker-run"]
     assert bandless(scores, "minmax") == bandless(rising(FIVE, seeds=3), "std") == []
     assert bandless(rising(FIVE), "ci") == [f"{a} on {t}" for a in ("sac", "td3") for t in sorted(FIVE)]
-    fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False)
+    fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False, norm=dmc_norm(scores))
     assert ("no band where fewer than 3 seeds were evaluated: each seed's line instead (td3 on walker-run)"
             in " ".join(fig._suptitle.get_text().split()))
     walker = next(ax for ax in fig.axes if ax.get_title() == "walker-run")
@@ -604,7 +610,7 @@ def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
     poi = pd.DataFrame([{"budget": b, "agent": "sac", "other": o, "probability": 0.6, "ci_low": 0.4,
                          "ci_high": 0.8, "n_tasks": 2} for b, o in (("final", "td3"), ("100k", "td3"),
                                                                      ("final", "ddpg"))])
-    text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200))
+    text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200, dmc_norm(pd.DataFrame({"task": ["t"]})), {"t"}))
     assert "The table makes 3 comparisons (2 pairs, 2 budgets; a pair appears at a budget only where both" in text
 
 
@@ -616,7 +622,7 @@ def test_with_two_seeds_a_curve_has_no_band_and_the_title_spans_the_returns_not_
     # Two seeds a tenth apart: their t interval would reach far below 0, and past the seeds themselves.
     scores = rising({"humanoid-walk": 2.0})
     fig = learning_curves_figure(scores, reference.load()[:0], Style(palette(["sac", "td3"]), "ci", "task", OURS),
-                                 per_seed=False)
+                                 per_seed=False, norm=dmc_norm(scores))
     ax = next(ax for ax in fig.axes if ax.lines)
     assert min(band_bottoms(ax)) >= 0.0
     assert len(ax.lines) == 2 + 2 * 2  # each agent's mean and its two seeds
@@ -627,7 +633,7 @@ def test_a_band_is_cut_at_the_score_range():
     # Three seeds at 0, 0 and 30: their t interval's lower end is below 0, where no return lies.
     scores = pd.DataFrame([{"agent": "sac", "task": "cheetah-run", "seed": s, "step": step, "return": r * step}
                            for s, r in enumerate((0.0, 0.0, 30.0)) for step in (0, 1)])
-    fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False)
+    fig = learning_curves_figure(scores, reference.load()[:0], style(), per_seed=False, norm=dmc_norm(scores))
     assert curve(scores, "return", "ci")["lo"].min() < 0
     assert min(band_bottoms(next(ax for ax in fig.axes if ax.lines))) == 0.0
 
@@ -653,7 +659,7 @@ def test_a_published_number_two_arms_share_is_drawn_once_in_a_neutral_colour():
     arms = ["sac.precision-bf16", "sac.precision-fp32"]
     refs = published_for_arms(reference.load(), {"sac": (["precision"], arms)})
     scores = rising({"walker-run": 400.0}, seeds=3).replace({"agent": {"sac": arms[0], "td3": arms[1]}})
-    fig = learning_curves_figure(scores, refs, Style(palette(arms), "ci", "task", OURS), per_seed=False)
+    fig = learning_curves_figure(scores, refs, Style(palette(arms), "ci", "task", OURS), per_seed=False, norm=dmc_norm(scores))
     side = next(ax for ax in fig.axes if ax.get_title() == "published")
     published = reference.load()
     expected = published[(published["agent"] == "sac") & (published["task"] == "walker-run")
@@ -686,7 +692,7 @@ def test_a_figure_names_an_arm_by_the_settings_that_set_it_apart():
     arms = ["sac.precision-bf16.seeding-seedsequence-1", "sac.precision-fp32.seeding-unset"]
     scores = rising({"walker-run": 400.0}, seeds=3).replace({"agent": {"sac": arms[0], "td3": arms[1]}})
     fig = learning_curves_figure(scores, reference.load()[:0],
-                                 Style(palette(arms), "ci", "task", OURS, labels(runs)), per_seed=False)
+                                 Style(palette(arms), "ci", "task", OURS, labels(runs)), per_seed=False, norm=dmc_norm(scores))
     shown = [t.get_text() for legend in fig.legends for t in legend.get_texts()]
     assert "sac (precision=bf16, seeding=seedsequence-1)" in shown and not set(arms) & set(shown)
 
@@ -740,17 +746,17 @@ def test_the_profile_ends_past_the_best_run_and_a_crowd_keeps_only_the_baselines
                            for k, a in enumerate(agents) for t in ("cheetah-run", "walker-run") for s in range(3)])
     best = values["return"].max() / 1000
     st = Style(palette(agents), "ci", "task", OURS, baseline="sac")
-    fig = profile_figure(values, 0, 50, st)
+    fig = profile_figure(values, dmc_norm(values), 0, 50, st)
     ax = fig.axes[0]
     assert best < ax.get_xlim()[1] <= best + 0.1
     (band,) = ax.collections
     assert to_hex(band.get_facecolor()[0][:3]) == to_hex(st.color("sac"))
     widths = {to_hex(line.get_color()): line.get_linewidth() for line in ax.lines}
     assert widths[to_hex(st.color("sac"))] == max(widths.values()) > min(widths.values())
-    few = profile_figure(values[values["agent"].isin(agents[:3])], 0, 50, st)
+    few = profile_figure(values[values["agent"].isin(agents[:3])], dmc_norm(values), 0, 50, st)
     assert len(few.axes[0].collections) == 3
     # --baseline td3: td3 is the one drawn heavy, with the one band
-    other = profile_figure(values, 0, 50, Style(palette(agents), "ci", "task", OURS, baseline="td3"))
+    other = profile_figure(values, dmc_norm(values), 0, 50, Style(palette(agents), "ci", "task", OURS, baseline="td3"))
     (band,) = other.axes[0].collections
     assert to_hex(band.get_facecolor()[0][:3]) == to_hex(st.color("td3"))
 

@@ -1,8 +1,8 @@
 """`harness report`: tables, figures and a report.md for one or more suites' results, finished or not.
 
 A seed's score at a step is the mean of its evaluation episodes there (`scores`); every statistic
-is then across seeds (and, for aggregates, across tasks on return / 1000, since DMC returns lie in
-[0, 1000]). The report is its sections in order (`SECTIONS`), one module each, every one reading
+is then across seeds (and, for aggregates, across tasks on each task's normalised score,
+`normalisation`). The report is its sections in order (`SECTIONS`), one module each, every one reading
 what it needs from one `context.Context`.
 
     <out>/report.md  <out>/figures/*.png|svg  <out>/tables/*.csv

@@ -1,5 +1,6 @@
 """The Aggregates section: IQM, mean, median and optimality gap across tasks, and the probability
-that one agent's run beats another's, on return / 1000 since DMC returns lie in [0, 1000]."""
+that one agent's run beats another's: the aggregates on each task's normalised score
+(`normalisation`), the probability within each task on returns."""
 
 import pandas as pd
 
@@ -7,8 +8,9 @@ from harness import stats
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import md_table, md_text
+from harness.report.normalisation import Normalisation
 from harness.report.pooling import shared_tasks
-from harness.report.scores import rng_for, side_by_side, snapshots, task_scores
+from harness.report.scores import rng_for, side_by_side, snapshots, task_returns, task_scores
 
 POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootstrap: at 5 seeds a side a percentile "
                 "bootstrap collapses to [1, 1] once no runs overlap and then seldom covers, where this one stays near "
@@ -16,16 +18,18 @@ POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootst
                 "other's). With 5 runs a side all above the other's, it reads about [0.64, 1] on one task.")
 
 
-def aggregate_table(scores: pd.DataFrame, seed: int, reps: int) -> pd.DataFrame:
+def aggregate_table(scores: pd.DataFrame, norm: Normalisation, seed: int, reps: int) -> pd.DataFrame:
     """IQM, mean, median, optimality gap over tasks with stratified bootstrap 95% CIs, per budget and agent.
 
     An agent is aggregated at a budget only if every task it has data on reached that budget, so
-    that a budget's numbers never silently average over fewer tasks than 'final'."""
+    that a budget's numbers never silently average over fewer tasks than 'final'. Tasks without
+    anchors (`norm.left_out`) are in none."""
+    scores = scores[scores["task"].isin(list(norm.anchors))]
     all_tasks = {a: set(scores.loc[scores["agent"] == a, "task"]) for a in scores["agent"].unique()}
     rows = []
     for label, vals in snapshots(scores).items():
         for agent in ordered(vals["agent"].unique()):
-            per_task = task_scores(vals, agent)
+            per_task = task_scores(vals, agent, norm)
             if set(per_task) != all_tasks[agent]:
                 continue
             arrays = [per_task[t] for t in sorted(per_task)]
@@ -38,7 +42,8 @@ def aggregate_table(scores: pd.DataFrame, seed: int, reps: int) -> pd.DataFrame:
 
 def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.DataFrame:
     """P(agent > other) for each pair over the tasks both have, with score intervals: at
-    `final`, each task at the furthest step both sides reached; at a budget, where both reached it."""
+    `final`, each task at the furthest step both sides reached; at a budget, where both reached it.
+    Runs are compared within a task, on returns: no task needs anchors for it."""
     cols = ["budget", "agent", "other", "probability", "ci_low", "ci_high", "n_tasks"]
     rows = []
     for label, vals in snapshots(scores).items():
@@ -46,7 +51,7 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.
             if label == "final":
                 both = [(a, b) for _, a, b in side_by_side(scores, agent, other).values()]
             else:
-                mine, theirs = task_scores(vals, agent), task_scores(vals, other)
+                mine, theirs = task_returns(vals, agent), task_returns(vals, other)
                 both = [(mine[t], theirs[t]) for t in sorted(set(mine) & set(theirs))]
             if not both:
                 continue
@@ -56,11 +61,14 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.
     return pd.DataFrame(rows, columns=cols)
 
 
-def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int, pooled: str = "") -> list[str]:
-    """The section's markdown: one table of aggregates per budget, then the probabilities of improvement;
-    `pooled` says which tasks the aggregates pool where not every task of every agent (`pooling`)."""
-    out = ["## Aggregates across tasks", "",
-           "On return / 1000, by rliable's definitions: the mean and the median across tasks are of the per-task "
+def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int, norm: Normalisation, tasks: set[str],
+          pooled: str = "") -> list[str]:
+    """The section's markdown: which score the aggregates take, one table of aggregates per budget,
+    then the probabilities of improvement; `pooled` says which tasks the aggregates pool where not
+    every task of every agent (`pooling`)."""
+    score = md_text(norm.label(tasks))
+    out = ["## Aggregates across tasks", "", md_text(norm.text()), "",
+           f"On that score ({score}), by rliable's definitions: the mean and the median across tasks are of the per-task "
            "mean scores, IQM and the optimality gap pool every run of every task. 95% percentile CIs from a "
            f"stratified bootstrap ({reps:,} resamples, seeds resampled within each task). With 5 seeds a task "
            "they cover less often than 95%: resampling 5 seeds scales each task's variance by (5 − 1)/5 and "
@@ -79,12 +87,13 @@ def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int, pooled: str = "") -> 
                          *(f"{by.at[m, 'value']:.3f} [{by.at[m, 'ci_low']:.3f}, {by.at[m, 'ci_high']:.3f}]"
                            for m in metrics), int(a["n_tasks"].iloc[0]), int(a["n_runs"].iloc[0])])
         title = "At the final evaluation" if label == "final" else f"At {label} steps"
-        out += [f"### {title}", "",
+        out += [f"### {title}", "", f"Score: {score}.", "",
                 md_table(["agent", *metrics, "tasks", "runs"], rows), ""]
     if len(poi):
         pairs, budgets = len(poi[["agent", "other"]].drop_duplicates()), poi["budget"].nunique()
         out += ["### Probability of improvement", "",
-                "P(a run of A scores higher than a run of B), averaged over the tasks both have (ties count ½; at "
+                "P(a run of A scores higher than a run of B), averaged over the tasks both have, each on its "
+                "returns, with or without anchors (ties count ½; at "
                 "`final`, each task at the furthest step both reached); "
                 f"above 0.5 favours A. 95% CIs from {POI_INTERVAL} The table makes {len(poi)} "
                 f"comparison{'s' if len(poi) != 1 else ''} ({pairs} pair{'s' if pairs != 1 else ''}, "
@@ -100,8 +109,8 @@ def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int, pooled: str = "") -> 
 def section(ctx: Context) -> list[str]:
     if ctx.final.empty:
         return []
-    pooled = shared_tasks(ctx.final)
-    agg = aggregate_table(pooled.scores, ctx.seed, ctx.reps)
+    pooled = shared_tasks(ctx.final[ctx.final["task"].isin(list(ctx.norm.anchors))])
+    agg = aggregate_table(pooled.scores, ctx.norm, ctx.seed, ctx.reps)
     poi = improvement_table(ctx.final, ctx.pairs)
     ctx.tables |= {"aggregates": agg, "probability_of_improvement": poi}
-    return lines(agg, poi, ctx.reps, pooled.note)
+    return lines(agg, poi, ctx.reps, ctx.norm, set(pooled.scores["task"]), pooled.note)

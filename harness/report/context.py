@@ -1,5 +1,5 @@
 """What every section of a report reads, gathered once: the merged runs and their rows, the seeds'
-scores, the published numbers, the pairs compared, the figures' style and the report's options;
+scores, the published numbers, each task's normalisation, the pairs compared, the figures' style and the report's options;
 and where a section writes its figures and tables."""
 
 from collections.abc import Iterable
@@ -14,6 +14,7 @@ from harness.errors import UserError
 from harness.report.builtin import ordered
 from harness.report.labels import labels
 from harness.report.merge import Arms, Sweep, published_for_arms, sweeps
+from harness.report.normalisation import Normalisation, normalisation
 from harness.report.protocol import shared_protocol
 from harness.report.scores import done_only, seed_scores
 from harness.report.style import Style, palette, save
@@ -22,7 +23,8 @@ from harness.report.style import Style, palette, save
 @dataclass
 class Context:
     """`scores` are every seed's scores, partial runs' included (the curves); `final` those of done
-    runs only (the tables). `tables` collects each section's tables by name, written when all are in."""
+    runs only (the tables); `refs` the published numbers held against our tasks (`reference.for_tasks`),
+    `norm` every task's anchors for the aggregates. `tables` collects each section's tables by name, written when all are in."""
     folder: Path
     directories: list[Path]
     runs: pd.DataFrame
@@ -34,6 +36,7 @@ class Context:
     refs: pd.DataFrame
     scores: pd.DataFrame
     final: pd.DataFrame
+    norm: Normalisation
     pairs: list[tuple[str, str]]
     style: Style
     per_seed: bool
@@ -94,7 +97,8 @@ def context(folder: Path, directories: list[Path], runs: pd.DataFrame, rows: dic
     scores = seed_scores(rows["evals"])
     final = done_only(scores, runs)
     return Context(folder, directories, runs, rows["evals"], rows["train"], rows["values"], renamed, swept,
-                   published_for_arms(reference.load(), renamed), scores, final,
+                   published_for_arms(reference.for_tasks(reference.load(), runs["task"]), renamed), scores, final,
+                   normalisation(runs),
                    comparisons(final["agent"].unique(), renamed, baseline, named),
                    Style(palette(runs["agent"], swept), band, ylim, shared_protocol(runs), labels(runs),
                          baseline or (BASELINE if BASELINE in set(runs["agent"]) else None)),

@@ -15,7 +15,8 @@ from harness.report.bands import band_name, bandless, bandless_note, curve, few_
 from harness.report.builtin import ordered
 from harness.report.context import Context
 from harness.report.markdown import image, md_text
-from harness.report.scores import MAX_RETURN, RUN_KEYS
+from harness.report.normalisation import Normalisation
+from harness.report.scores import RUN_KEYS
 from harness.report.style import (LEGEND_WIDTH, PUBLISHED_COLOR, TITLE_WIDTH, Entry, Style, agent_entries, figure_text,
                                   fmt_steps, legend, panels, return_axis, source_marker)
 
@@ -78,8 +79,10 @@ def published_entries(refs: pd.DataFrame, labels: list[str], style: Style) -> li
     return entries
 
 
-def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Style, per_seed: bool) -> Figure:
-    """One panel per task, one line per agent with its band, clipped to DMC's 0–1000; each seed's
+def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Style, per_seed: bool,
+                           norm: Normalisation) -> Figure:
+    """One panel per task, one line per agent with its band, clipped to the task's bounds where its
+    anchors are bounds (a DMC task's 0 to its episode length, `normalisation`); each seed's
     line where the band would rest on fewer than MIN_BAND_SEEDS seeds, or everywhere with
     `per_seed`. Beside each panel, the published points up to our furthest step (later ones stay
     in the tables), as markers with whiskers, so that their spread of seeds cannot be read as our
@@ -104,7 +107,9 @@ def learning_curves_figure(scores: pd.DataFrame, refs: pd.DataFrame, style: Styl
             if few:
                 lone.append(f"{style.label(agent)} on {figure_text(task)}")
             ax.plot(c["step"], c["mean"], color=style.color(agent), lw=1.8)
-            ax.fill_between(c["step"], c["lo"].clip(0, MAX_RETURN), c["hi"].clip(0, MAX_RETURN),
+            bounds = norm.anchors.get(task)
+            lo, hi = (bounds.low, bounds.high) if bounds and bounds.bounded else (None, None)
+            ax.fill_between(c["step"], c["lo"].clip(lo, hi), c["hi"].clip(lo, hi),
                             color=style.color(agent), alpha=0.2, lw=0)
             if per_seed or few:
                 for _, s in g.groupby("seed"):
@@ -131,10 +136,11 @@ def section(ctx: Context) -> list[str]:
     scores, band = ctx.scores, ctx.style.band
     partial = len(scores[RUN_KEYS].drop_duplicates()) - len(ctx.final[RUN_KEYS].drop_duplicates())
     y_range = "each panel its own y range" if ctx.style.ylim == "task" else "every return axis 0–1000"
-    curves = ctx.figure(learning_curves_figure(scores, ctx.refs, ctx.style, ctx.per_seed), "learning_curves")
+    curves = ctx.figure(learning_curves_figure(scores, ctx.refs, ctx.style, ctx.per_seed, ctx.norm), "learning_curves")
     return ["## Learning curves", "", image(curves, "learning curves"), "",
             f"One panel per task ({y_range}); lines are the mean over seeds; shaded band: {band_name(band)}"
-            + (", cut at DMC's 0–1000" if band != "none" else "")
+            + (", cut at a DMC task's bounds (0 to its episode length)"
+               if band != "none" and any(a.bounded for a in ctx.norm.anchors.values()) else "")
             + bandless_note([md_text(cell) for cell in bandless(scores, band)], seeds_drawn=True)
             + ("; thin lines are single seeds" if ctx.per_seed else "")
             + ". Beside each panel, published numbers up to our last step, one column per step they were "

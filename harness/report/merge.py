@@ -32,6 +32,10 @@ def read_runs(directory: Path) -> pd.DataFrame:
         cfg = meta.get("config", {})
         rows.append({"agent": agent, "task": task, "seed": int(seed), "state": st.get("state", "unknown"),
                      "step": int(st.get("step", 0)), "planned_steps": cfg.get("steps"),
+                     # What `normalisation` anchors a task's scores by: its episode length, and the
+                     # return scale its environment declared, as JSON text (absent before runs kept it).
+                     "episode_steps": cfg.get("episode_steps"),
+                     "return_scale": json.dumps(meta["return_scale"]) if meta.get("return_scale") else None,
                      "reason": st.get("reason", ""), "precision": cfg.get("precision", ""),
                      "device": meta.get("device", ""), "base_agent": meta.get("base_agent", agent),
                      # What the report needs of the agent and the task; runs made before config.json kept them

@@ -2,7 +2,7 @@
 agents both stood.
 
 A seed's score at a step is the mean of its evaluation episodes there (`seed_scores`); across
-tasks it is taken as return / 1000 (`normalized`). Budgets are read at the last evaluation at or
+tasks it is taken as each task's normalised score (`task_scores`, `normalisation`). Budgets are read at the last evaluation at or
 before the budget, from seeds whose runs got that far; "final" is each (agent, task)'s furthest
 evaluation.
 """
@@ -12,11 +12,12 @@ import zlib
 import numpy as np
 import pandas as pd
 
+from harness.report.normalisation import Normalisation
+
 BUDGETS = {"100k": 100_000, "500k": 500_000, "1M": 1_000_000}
 RUN_KEYS = ["agent", "task", "seed"]
 CELL_KEYS = ["agent", "task"]
 SCORED = ("return", "discounted_return", "q_initial")  # what evals.parquet measures per episode
-MAX_RETURN = 1000.0  # DMC returns lie in [0, 1000]
 
 
 def rng_for(seed: int, purpose: str) -> np.random.Generator:
@@ -31,16 +32,17 @@ def seed_scores(episodes: pd.DataFrame, columns: tuple[str, ...] = SCORED) -> pd
     return out.sort_values(RUN_KEYS + ["step"]).reset_index(drop=True)
 
 
-def normalized(returns: np.ndarray) -> np.ndarray:
-    """Returns as scores in [0, 1], return / MAX_RETURN, as everything across tasks takes them (the
-    aggregates, the sample efficiency curve, the performance profile)."""
-    return returns / MAX_RETURN
+def task_scores(values: pd.DataFrame, agent: str, norm: Normalisation) -> dict[str, np.ndarray]:
+    """One agent's run scores per task with anchors, normalised, in the order of the tasks' names:
+    what everything across tasks takes (the aggregates, the sample efficiency curve, the profile)."""
+    d = values[(values["agent"] == agent) & values["task"].isin(list(norm.anchors))]
+    return {t: norm.scores(t, g["return"].to_numpy()) for t, g in d.groupby("task")}
 
 
-def task_scores(values: pd.DataFrame, agent: str) -> dict[str, np.ndarray]:
-    """One agent's run scores per task, `normalized`, in the order of the tasks' names."""
+def task_returns(values: pd.DataFrame, agent: str) -> dict[str, np.ndarray]:
+    """One agent's run returns per task, for what compares runs within each task and needs no anchors."""
     d = values[values["agent"] == agent]
-    return {t: normalized(g["return"].to_numpy()) for t, g in d.groupby("task")}
+    return {t: g["return"].to_numpy() for t, g in d.groupby("task")}
 
 
 def done_only(scores: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:

@@ -26,7 +26,8 @@ EXTRA_COLORS = ("tab:red", "tab:cyan", "tab:olive", "tab:pink", "tab:brown", "ta
 SWEEP_COLORMAP, SWEEP_RANGE = "CMRmap", (0.25, 0.8)
 # Each published source's marker, the same in every report; a source missing here takes OTHER_MARKER.
 SOURCE_MARKERS = {"SimBa repo": "o", "SimbaV2 repo": "s", "TD-MPC2 repo": "^", "pytorch_sac": "D",
-                  "rl_with_resets": "v", "SpinningUp (LQNew)": "P", "DreamerV3 scores": "X"}
+                  "rl_with_resets": "v", "SpinningUp (LQNew)": "P", "DreamerV3 scores": "X",
+                  "TD3 paper (v1)": "p", "Tianshou (v3)": "h", "SB3 zoo (v3)": "d"}
 OTHER_MARKER = "*"
 PUBLISHED_COLOR = "0.3"  # a published number that stands for several arms of one agent, drawn once
 MANY = 3  # more agents than this on one axes: only the baseline keeps its band
