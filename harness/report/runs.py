@@ -11,7 +11,8 @@ from harness.report.markdown import md_table, md_text
 
 def section(ctx: Context) -> list[str]:
     runs = ctx.runs
-    ctx.tables["runs"] = runs.drop(columns=["soft_critic", "act_dim"])  # read by the figures; config.json keeps them
+    # Read by the figures and the normalisation; config.json keeps them.
+    ctx.tables["runs"] = runs.drop(columns=["soft_critic", "act_dim", "episode_steps", "return_scale"])
     counts = runs["state"].value_counts()
     summary = ", ".join(f"{counts[s]} {s}" for s in runstate.STATES if s in counts)
     tasks = sorted(runs["task"].unique())
