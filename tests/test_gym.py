@@ -19,6 +19,8 @@ from harness import env as envs
 from harness import groupstate, store, suite
 from harness.errors import UserError
 from harness.loop import GroupSpec, RunGroup, train_group
+from harness.report.merge import read_runs
+from harness.report.normalisation import normalisation
 
 EXAMPLES = ROOT / "docs" / "examples"
 TINY = {"hidden": 16, "batch_size": 16, "precision": "fp32", "value_episodes": 0, "record": False}
@@ -48,9 +50,16 @@ class Discrete(Lengths):
     action_space = gym.spaces.Discrete(2)
 
 
+class Declared(Lengths):
+    """Lengths that declares its return scale, as an environment of one's own may: 1 to `longest`."""
+
+    return_scale = (1.0, 3.0)
+
+
 gym.register(id="HarnessTestLengths-v0", entry_point=Lengths)
 gym.register(id="HarnessTestLong-v0", entry_point=Lengths, kwargs={"longest": 40})
 gym.register(id="HarnessTestDiscrete-v0", entry_point=Discrete)
+gym.register(id="HarnessTestDeclared-v0", entry_point=Declared)
 
 
 def config(task: str, **settings) -> dict:
@@ -128,6 +137,17 @@ def test_episodes_of_every_length_are_evaluated_and_stored_as_played(tmp_path):
         assert set(evals["return"]) == {1.0, 2.0, 3.0}  # 1.0: an episode that ended at its first step
         expected = evals["return"].map({1.0: 1.0, 2.0: 1.99, 3.0: 1 + .99 + .99**2})
         assert np.allclose(evals["discounted_return"], expected, rtol=0, atol=1e-12)
+
+
+def test_a_return_scale_the_environment_declares_is_recorded_and_normalises_its_task(tmp_path):
+    # The report imports no environment: it reads the scale from config.json, and names it as the run's.
+    task = "gym:HarnessTestDeclared-v0"
+    cfg = config(task, steps=60, eval_every=60, episode_steps=10, init_steps=30, eval_episodes=2)
+    assert train_group(GroupSpec("declared", "sac", task, [0], cfg, tmp_path), lambda p: None)
+    meta = store.read_json(store.run_dir(tmp_path, "declared", "sac", task, 0) / "config.json")
+    assert meta["return_scale"] == [1.0, 3.0]
+    anchor = normalisation(read_runs(tmp_path / "declared")).anchors[task]
+    assert (anchor.low, anchor.high) == (1.0, 3.0) and "declared by the run" in anchor.kind
 
 
 def test_an_episode_that_ends_within_an_action_repeat_counts_the_steps_it_played(tmp_path):
