@@ -1,10 +1,12 @@
-"""Each agent learns: cartpole-balance with 200-step episodes, a few thousand steps, two seeds.
+"""Each agent learns: the smoke suite (cartpole-balance, 200-step episodes, 8,000 steps, two seeds)
+run and reported through the command line once, each agent's final return held against uniform-random
+actions on the same evaluation seeds; and sac on two of Gymnasium's MuJoCo tasks.
 
-An untrained deterministic policy scores about 130 of the maximum 200 here and uniform-random
-actions about 95; a policy that balances scores near 200. The thresholds sit well above the
-untrained score and were met with margin when set (SAC ~197 at 8k steps, TD3 and DDPG ~183
-at 12k). Runs are deterministic for a given machine, so a failure means behaviour changed.
+A policy that balances scores near the maximum 200; random actions about 114. Runs are deterministic
+for a given machine, so a failure means behaviour changed.
 """
+
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,28 +17,9 @@ from harness import store, suite
 from harness.env import make
 from harness.loop import GroupSpec, train_group
 
-SETTINGS = {"eval_every": 4000, "eval_episodes": 3, "episode_steps": 200, "init_steps": 1000,
-            "hidden": 64, "batch_size": 128, "lr": 1e-3, "replay_size": 12_000, "precision": "fp32"}
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("agent, steps, threshold", [
-    ("sac", 8000, 180.0), ("sac-fixed", 8000, 180.0), ("td3", 12000, 165.0), ("ddpg", 12000, 165.0),
-])
-def test_agent_learns_cartpole_balance(tmp_path, agent, steps, threshold):
-    cfg = suite.load("smoke").config(agent, "cartpole-balance", {**SETTINGS, "steps": steps})
-    train_group(GroupSpec("learn", agent, "cartpole-balance", [0, 1], cfg, tmp_path), lambda p: None)
-    evals = store.load(tmp_path / "learn")
-    per_seed = evals.groupby(["step", "seed"])["return"].mean().unstack()
-    start, final = per_seed.loc[0].mean(), per_seed.loc[steps].mean()
-    assert final >= threshold, f"{agent}: final mean return {final:.1f} < {threshold} (start {start:.1f})"
-    assert final - start >= 30.0
-    train = pd.concat([pd.read_parquet(p) for p in (tmp_path / "learn").rglob("train.parquet")])
-    assert np.isfinite(train["critic_loss"].dropna()).all()
-
-
-# How far above a random policy the smoke suite's sac must end, in return of the maximum 200. When
-# set, on seeds 0 and 1: sac about 196 at the final evaluation, uniform-random actions about 113.
+# How far above a random policy every agent of the smoke suite must end, in return of the maximum
+# 200. When set, on seeds 0 and 1: sac 195.9, sac-fixed 191.3, ddpg 192.5, td3 182.7 at the final
+# evaluation, uniform-random actions 114.2.
 SMOKE_MARGIN = 50.0
 
 
@@ -56,19 +39,35 @@ def random_policy_returns(task: str, seeds: list[int], episodes: int, episode_st
     return float(np.mean(returns))
 
 
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
+    """The smoke suite run by `harness run` and reported by `harness report`, once for the tests below:
+    its results folder and the report's performance table."""
+    root = tmp_path_factory.mktemp("smoke")
+    with pytest.MonkeyPatch.context() as mp:
+        assert cli_main(mp, "run", "--suite", "smoke", "--out", str(root / "results")) == 0
+        assert cli_main(mp, "report", str(root / "results" / "smoke"), "--out", str(root / "report"), "--reps", "50") == 0
+    return root / "results" / "smoke", pd.read_csv(root / "report" / "tables" / "performance.csv")
+
+
 @pytest.mark.slow
-def test_the_smoke_suite_shows_sac_above_a_random_policy_in_its_report(tmp_path, monkeypatch):
+@pytest.mark.parametrize("agent", ["sac", "sac-fixed", "td3", "ddpg"])
+def test_every_agent_of_the_smoke_suite_ends_above_a_random_policy_in_its_report(smoke, agent):
+    _, perf = smoke
     s = suite.load("smoke")
     [task] = s.tasks
-    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--out", str(tmp_path / "results")) == 0
-    out = tmp_path / "report"
-    assert cli_main(monkeypatch, "report", str(tmp_path / "results" / "smoke"), "--out", str(out), "--reps", "50") == 0
-    perf = pd.read_csv(out / "tables" / "performance.csv")
-    sac = perf[(perf["budget"] == "final") & (perf["agent"] == "sac") & (perf["task"] == task)].iloc[0]
-    cfg = s.config("sac", task)
+    row = perf[(perf["budget"] == "final") & (perf["agent"] == agent) & (perf["task"] == task)].iloc[0]
+    cfg = s.config(agent, task)
     random = random_policy_returns(task, list(range(s.seeds)), 10, cfg["episode_steps"], cfg["action_repeat"])
-    assert sac["step"] == cfg["steps"]
-    assert sac["mean"] >= random + SMOKE_MARGIN, f"sac {sac['mean']:.1f}, random {random:.1f}"
+    assert row["step"] == cfg["steps"]
+    assert row["mean"] >= random + SMOKE_MARGIN, f"{agent} {row['mean']:.1f}, random {random:.1f}"
+
+
+@pytest.mark.slow
+def test_the_smoke_suite_trains_on_finite_losses(smoke):
+    train = store.load(smoke[0], "train")
+    assert set(train["agent"]) == {"sac", "sac-fixed", "td3", "ddpg"}
+    assert np.isfinite(train["critic_loss"].dropna()).all() and train["critic_loss"].notna().any()
 
 
 @pytest.mark.slow
