@@ -98,7 +98,7 @@ def identity(name: str) -> dict:
     cls = registry.lookup(name).cls
     out: dict = {"class": f"{cls.__module__}:{cls.__qualname__}",
                  "sources": {module: digest(module) for module in modules(cls)}}
-    point = registry.entry_points().get(registry.canonical(name)) if name not in AGENTS else None
+    point = registry.entry_points().get(registry.name_of(cls)) if name not in AGENTS else None
     if point is not None and point.dist is not None:
         out["package"] = {"name": point.dist.name, "version": point.dist.version}
     return out

@@ -289,10 +289,12 @@ def user_agents(names: list[str]) -> dict:
     from agents import AGENTS
     from harness import registry
 
-    code = {}
     for name in names:
         if name in AGENTS:
             raise UserError(f"--agent-code {name}: a built-in agent needs no --agent-code")
+        registry.check_name(name)
+    code = {}
+    for name in names:
         if registry.class_path(name):
             import_from_working_dir()
         print(f"harness: importing user code for agent {name} (--agent-code)", file=sys.stderr)
@@ -331,7 +333,9 @@ def record(
     else:
         if agent is None:
             raise UserError("give --agent A, or --compare for every agent of the task")
-        summary = rec.record_run(rec.find_run(directory, registry.canonical(agent), task, seed), n, out, episodes, code)
+        # A class the user lets it import is named as `run` names its folder, from the class itself.
+        name = registry.name_of(code[agent].cls) if agent in code else registry.canonical(agent)
+        summary = rec.record_run(rec.find_run(directory, name, task, seed), n, out, episodes, code)
     size = summary.path.stat().st_size / 1e6
     console.print(f"wrote {summary.path} ({size:.1f} MB: {summary.steps} steps, {summary.frames} camera frames, "
                   f"{summary.seconds:.1f} s)", soft_wrap=True)

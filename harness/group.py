@@ -43,6 +43,6 @@ class Progress:
     group: str
     step: int
     total: int
-    steps_per_s: float
+    steps_per_s: float | None  # over the last second the loop measured; None before its first
     last_eval: float | None = None
     event: str | None = None

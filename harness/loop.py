@@ -107,6 +107,7 @@ class RunGroup:
         self.stats = EpisodeStats(self.n, self.device)
         self.last_eval: float | None = None
         self.last_report = (self.t0, self.step)  # (time, step) of the last progress report
+        self.rate: float | None = None  # steps/s there, which every event also says
         self.next_checkpoint = self.checkpoint_step()
 
     def train_loop(self, should_stop: Callable[[], bool]) -> bool:
@@ -239,7 +240,7 @@ class RunGroup:
             return
         self.last_eval = self.evaluations.run(self.agent, self.cast, self.step, self.failed, self.files.rows,
                                               self.wall_time, self.event)
-        self.report(Progress(self.spec.name, self.step, self.cfg["steps"], 0.0, self.last_eval,
+        self.report(Progress(self.spec.name, self.step, self.cfg["steps"], self.rate, self.last_eval,
                              event=f"eval at {self.step}: {self.last_eval:.1f}"))
 
     def report_progress(self) -> None:
@@ -247,13 +248,13 @@ class RunGroup:
         now = time.perf_counter()
         since, step = self.last_report
         if now - since > 1.0:
-            self.report(Progress(self.spec.name, self.step, self.cfg["steps"], (self.step - step) / (now - since),
-                                 self.last_eval))
+            self.rate = (self.step - step) / (now - since)
+            self.report(Progress(self.spec.name, self.step, self.cfg["steps"], self.rate, self.last_eval))
             self.last_report = (now, self.step)
 
     def event(self, text: str) -> None:
         """Tell the scheduler what happened at this step."""
-        self.report(Progress(self.spec.name, self.step, self.cfg["steps"], 0.0, event=text))
+        self.report(Progress(self.spec.name, self.step, self.cfg["steps"], self.rate, event=text))
 
     def wall_time(self) -> float:
         """Seconds of training, over every (re)start."""
@@ -268,21 +269,21 @@ def train_group(spec: GroupSpec, report: Callable[[Progress], None],
         resumed = groupstate.load(group)
     except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
         # The checksum held, but the content is not this group's state: skip it, as a corrupt one.
-        report(Progress(spec.name, 0, spec.config["steps"], 0.0, event=f"warning: checkpoint "
+        report(Progress(spec.name, 0, spec.config["steps"], None, event=f"warning: checkpoint "
                         f"{spec.checkpoint_path} does not hold this group's state ({type(e).__name__}: {e}); "
                         "ignoring it and starting from step 0"))
         group, resumed = RunGroup(spec, report), False
     if resumed:
-        report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"resumed at step {group.step}"))
+        report(Progress(spec.name, group.step, spec.config["steps"], group.rate, event=f"resumed at step {group.step}"))
     group.files.write_configs(group.step)
     for seed in spec.seeds:
         runstate.start(spec.run_dir(seed), group.step)
     if not group.train_loop(should_stop):
         group.files.persist(group.step, group.failed, runstate.stop)
-        report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event=f"stopped at step {group.step}"))
+        report(Progress(spec.name, group.step, spec.config["steps"], group.rate, event=f"stopped at step {group.step}"))
         return False
     group.files.persist(group.step, group.failed, runstate.finish)
     policy.save_group(spec, group.agent, group.step, group.failed)
     checkpoint.remove(spec.checkpoint_path)
-    report(Progress(spec.name, group.step, spec.config["steps"], 0.0, event="done"))
+    report(Progress(spec.name, group.step, spec.config["steps"], group.rate, event="done"))
     return True

@@ -40,8 +40,7 @@ def agent_of(run: Path, name: str, code: dict[str, AgentSpec]) -> AgentSpec:
     if name in AGENTS:
         return AGENTS[name]
     for given, spec in code.items():
-        if registry.canonical(name) in (registry.canonical(given),
-                                        registry.canonical(f"{spec.cls.__module__}:{spec.cls.__qualname__}")):
+        if registry.canonical(name) in (registry.canonical(given), registry.name_of(spec.cls)):
             return spec
     raise UserError(f"{run} is a run of agent {name!r}, which is not built in, and the harness imports no code a "
                     f"results folder names; if you trust that code, allow it with --agent-code {name}")

@@ -8,9 +8,13 @@ A name is one of
   in its working directory, and for no other module there: `harness.workdir`), or `module.Class`,
   the name its results go under.
 
-Each class has one name, `canonical`, which its results go under and every command shows: a
-built-in agent's key; the entry point's name for a class a package registers (matched by the
-`module:Class` the entry point gives); else `module.Class`. Every command takes any spelling.
+Each class has one name, which its results go under and every command shows: a built-in agent's
+key; the entry point's name for a class a package registers; else `module.Class` of the module
+that defines it, whichever module a spelling names it by (a package may re-export it). `run` and
+`record`, which import the class, name it from the class itself (`name_of`); `report` and
+`status`, which import no agent code, read folders so named and take a spelling as `canonical`
+says. An entry point's name that reads as `module.Class` must be a spelling of the class it
+registers (`check_point_name`): else it would share a results folder with that other class.
 
 An agent from outside `agents/` is a class that satisfies `agents.protocol.Agent` and declares
 its hyperparameters as a class attribute `PARAMS`, a dict of `agents.params.Param` that holds
@@ -20,6 +24,7 @@ its hyperparameters as a class attribute `PARAMS`, a dict of `agents.params.Para
 import importlib
 import importlib.metadata
 import re
+import sys
 
 from agents import AGENTS, AgentSpec
 from agents.params import Param
@@ -33,7 +38,10 @@ DOTTED = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 
 
 def entry_points() -> dict[str, importlib.metadata.EntryPoint]:
-    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINTS)}
+    """The installed packages' agents by name, in the order of their names: where several register
+    one class, the first is its name."""
+    found = importlib.metadata.entry_points(group=ENTRY_POINTS)
+    return {ep.name: ep for ep in sorted(found, key=lambda ep: ep.name)}
 
 
 def names() -> list[str]:
@@ -65,6 +73,62 @@ def canonical(name: str) -> str:
     return next(registered, path.replace(":", "."))
 
 
+def own_path(cls: type) -> str:
+    """`module:Class` of the module that defines `cls`, checked to import back to it: a class made
+    inside a function or nested in another has no such name, so no name a folder of results holds."""
+    module = sys.modules.get(cls.__module__)
+    if "." in cls.__qualname__ or getattr(module, cls.__qualname__, None) is not cls:
+        raise UserError(f"agent class {cls.__qualname__} of module {cls.__module__} cannot be imported by that "
+                        f"name, which its results would go under: define it at the top level of its module; {GUIDE}")
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def name_of(cls: type) -> str:
+    """The one name of an outside agent's class, imported: the name of the entry point that
+    registers it (by its `module:Class`, or one that loads to this very class, as where a package
+    re-exports it), else its `module.Class` (`own_path`). Entry points that fail to load register
+    nothing here; naming one says why."""
+    path = own_path(cls)
+    for point in entry_points().values():
+        if point.name not in AGENTS and (f"{point.module}:{point.attr}" == path or loaded(point) is cls):
+            check_point_name(point, cls)
+            return point.name
+    return path.replace(":", ".")
+
+
+def loaded(point: importlib.metadata.EntryPoint) -> object:
+    try:
+        return point.load()
+    except Exception:  # a package's own code runs here: whatever it raises, it registers no class
+        return None
+
+
+def check_point_name(point: importlib.metadata.EntryPoint, cls: type) -> None:
+    """Refuse an entry point whose name reads as `module.Class` of a class other than `cls`, the one
+    it registers: that class's results would go under the same name. A name that cannot be a
+    module.Class (`scaled-sac`) never collides, so it is the fix this names."""
+    spellings = (own_path(cls).replace(":", "."), f"{point.module}.{point.attr}")
+    if class_path(point.name) is None or point.name in spellings:
+        return
+    package = f" of package {point.dist.name}" if point.dist is not None else ""
+    raise UserError(f"agent {point.name!r}: the entry point{package} registers {point.module}:{point.attr}, but its "
+                    f"name reads as the class {class_path(point.name)}, whose results would go under the same name; "
+                    f"register it under a name that is no module.Class, e.g. with a '-'; {GUIDE}")
+
+
+def check_name(name: str) -> None:
+    """Refuse in one line, before any import, a name that can spell no agent: no built-in's, no
+    entry point's, no `module:Class` (which may then still not import)."""
+    if name in AGENTS or name in entry_points():
+        return
+    path = class_path(name)
+    if path is None:
+        raise unknown("agent", name, names())
+    module, _, attr = path.partition(":")
+    if not module or not attr:
+        raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
+
+
 def lookup(name: str) -> AgentSpec:
     """The agent `name` means, or a UserError that says in one line why there is none."""
     if name in AGENTS:
@@ -75,13 +139,11 @@ def lookup(name: str) -> AgentSpec:
             found = points[name].load()
         except Exception as e:
             raise UserError(f"agent {name!r}: cannot load its entry point {points[name].value}: {why(e)}") from None
-        return outside(name, found)
-    path = class_path(name)
-    if path is None:
-        raise unknown("agent", name, names())
-    module, _, attr = path.partition(":")
-    if not module or not attr:
-        raise UserError(f"agent {name!r}: name an outside agent as module:Class, e.g. my_agent:MySAC")
+        spec = outside(name, found)
+        check_point_name(points[name], spec.cls)
+        return spec
+    check_name(name)
+    module, _, attr = str(class_path(name)).partition(":")
     workdir.name(module)
     try:
         imported = importlib.import_module(module)
@@ -89,9 +151,9 @@ def lookup(name: str) -> AgentSpec:
         # `a.b` is also how a variant or a mistyped agent reads: where no module a exists, it is no class.
         if ":" not in name and isinstance(e, ModuleNotFoundError) and f"{module}.".startswith(f"{e.name}."):
             raise unknown("agent", name, names()) from None
-        raise UserError(f"agent {name!r}: cannot import {module}: {why(e)}") from None
+        raise UserError(f"agent {name!r}: cannot import {module}: {why(e)}{workdir.shadowed(module)}") from None
     if not hasattr(imported, attr):
-        raise UserError(f"agent {name!r}: module {module} has no {attr!r}")
+        raise UserError(f"agent {name!r}: module {module} has no {attr!r}{workdir.shadowed(module)}")
     return outside(name, getattr(imported, attr))
 
 

@@ -32,7 +32,6 @@ def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
     except OSError as e:
         return f"{spec.name}: cannot write its log {log}: {e.strerror}"
     last_line = 0.0
-    rate: float | None = None  # steps/s of the last progress message: an event's measures none (it says 0)
 
     def write_log(text: str) -> None:
         try:
@@ -41,15 +40,14 @@ def run_group(spec: GroupSpec, send: Callable[[LoopProgress], None],
             pass  # a full disk: the log is the first file to lose, the results must not be
 
     def report(p: LoopProgress) -> None:
-        nonlocal last_line, rate
+        nonlocal last_line
         send(p)
-        if p.event is None:
-            rate = p.steps_per_s
         now = time.time()
         if p.event or now - last_line > 30:
             stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+            rate = "-" if p.steps_per_s is None else f"{p.steps_per_s:.0f}"
             write_log(f"{stamp} {p.group} seeds={spec.seeds} step={p.step}/{p.total} "
-                      f"sps={'-' if rate is None else f'{rate:.0f}'} last_eval={p.last_eval} {p.event or ''}\n")
+                      f"sps={rate} last_eval={p.last_eval} {p.event or ''}\n")
             last_line = now
 
     try:

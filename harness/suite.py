@@ -17,9 +17,10 @@ base and its values, e.g. `sac-fixed.alpha-0.01` (`.lr-0.001` added per further 
 later winning: [settings], [task.*], the variant's overrides, [agent.*], [agent.*.task.*], then
 `--steps` and `--set` on the command line.
 
-An agent is named by any of its spellings and runs under its one name (`registry.canonical`): a
-class that no package registers, named `module:Class` or `module.Class`, is a variant of that
-class without overrides, named `module.Class`: a results folder or a recording's entity path
+An agent is named by any of its spellings and runs under its one name, which the class it imports
+gives (`spelled`): a class that no package registers, named `module:Class` or `module.Class` of
+whichever module holds it, is a variant without overrides of the class by the `module:Class` of
+the module that defines it, named `module.Class`: a results folder or a recording's entity path
 cannot hold ':'.
 """
 
@@ -91,19 +92,21 @@ class Suite:
 
 
 def spelled(agent: str) -> tuple[str, str]:
-    """(the name an agent's results go under, the name to build it by) for any spelling of it: a
-    class that no package registers is built by its `module:Class`."""
-    name = registry.canonical(agent)
-    return name, name if name in registry.names() else (registry.class_path(agent) or agent)
+    """(the name an agent's results go under, the name to build it by) for any spelling of it, from
+    the class it imports (`registry.name_of`): a class that no package registers is built by the
+    `module:Class` of the module that defines it, so that every spelling is one agent."""
+    if agent in registry.names():
+        return agent, agent
+    cls = registry.lookup(agent).cls
+    name = registry.name_of(cls)
+    return name, name if name in registry.names() else registry.own_path(cls)
 
 
 def _adopt(agent: str, variants: dict[str, Variant]) -> str:
-    if agent in variants:
+    if agent in variants or registry.class_path(agent) is None:
         return agent
     name, base = spelled(agent)
     if base != name:
-        if ":" not in agent:
-            registry.lookup(agent)  # `a.b` that is no class is an unknown agent, not a module to import
         variants.setdefault(name, Variant(base, {}))
     return name
 
@@ -148,12 +151,15 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
     variants: dict[str, Variant] = {}
     known = registry.names()
 
-    def add(name: str, base: object, overrides: dict, table: str) -> None:
+    def based(base: object, table: str) -> tuple[str, str]:
+        """`spelled` of a table's base."""
         if not isinstance(base, str):
             raise UserError(f"{where} {table}: base must name an agent, e.g. base = \"sac-fixed\"")
         if registry.class_path(base) is None and base not in known:
             raise unknown(f"base agent in {where} {table}:", base, known)
-        base = spelled(base)[1]
+        return spelled(base)
+
+    def add(name: str, base: str, overrides: dict, table: str) -> None:
         if not NAME.fullmatch(name) or "=" in name:
             raise UserError(f"{where} {table}: the name {name!r} must be letters, digits, '-', '_' or '.' "
                             "(it names the results folder)")
@@ -163,11 +169,11 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
 
     for name, table in _table(raw.get("variant", {}), f"{where} [variant]").items():
         table = dict(_table(table, f"{where} [variant.{name}]"))
-        add(name, table.pop("base", None), table, f"[variant.{name}]")
+        add(name, based(table.pop("base", None), f"[variant.{name}]")[1], table, f"[variant.{name}]")
     sweeps = {}
     for name, table in _table(raw.get("sweep", {}), f"{where} [sweep]").items():
         table = dict(_table(table, f"{where} [sweep.{name}]"))
-        base = table.pop("base", None)
+        named, base = based(table.pop("base", None), f"[sweep.{name}]")
         if not table:
             raise UserError(f"{where} [sweep.{name}]: give at least one key with a list of values to sweep")
         for key, values in table.items():
@@ -183,7 +189,7 @@ def _variants(raw: dict, where: str) -> tuple[dict[str, Variant], dict[str, list
                             f"at most {MAX_VARIANTS:,} variants and sweep members")
         sweeps[name] = []
         for combo in itertools.product(*([(k, v) for v in vs] for k, vs in table.items())):
-            member = registry.canonical(str(base)) + "".join(f".{k}-{value_name(v)}" for k, v in combo)
+            member = named + "".join(f".{k}-{value_name(v)}" for k, v in combo)
             add(member, base, dict(combo), f"[sweep.{name}]")
             sweeps[name].append(member)
     return variants, sweeps

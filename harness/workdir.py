@@ -48,6 +48,23 @@ def name(module: str) -> None:
         finder.names.add(top)
 
 
+def shadowed(module: str) -> str:
+    """Where the folder searched holds a file of the top-level module of `module` but another module of
+    that name was imported (an installed or standard one always wins): a clause saying which file was
+    imported and why, for the error an agent's name then meets; else ''."""
+    finder, top = _finder(), module.partition(".")[0]
+    imported = sys.modules.get(top)
+    if finder is None or imported is None:
+        return ""
+    own = importlib.machinery.PathFinder.find_spec(top, [finder.folder])
+    found = getattr(imported, "__file__", None)
+    if own is None or own.origin is None or (found is not None and os.path.samefile(found, own.origin)):
+        return ""
+    kind = "the standard library's" if top in sys.stdlib_module_names else "an installed"
+    return (f"; the {top} imported is {kind}, {found or 'built into Python'}, not {own.origin} of the working "
+            f"directory: an installed or standard module comes first, so give your file another name")
+
+
 def searched() -> tuple[str, list[str]] | None:
     """The folder searched and the names looked for there, for a worker process; None where none is."""
     finder = _finder()
