@@ -38,7 +38,7 @@ class Display:
                                                    total=g.config["steps"], sps=0.0, last_eval="-") for g in groups}
         self.done_steps = {g.name: 0 for g in groups}
         self.totals = {g.name: g.config["steps"] for g in groups}
-        self.rates: dict[str, float] = {}  # group -> steps/s, once the loop has measured it
+        self.rates: dict[str, float] = {}  # group -> steps/s the loop last measured
         self.mark: dict[str, tuple[float, int]] = {}  # group -> (time, step) at its last progress line, or first news
         self.last_plain = time.time()
         self.locked = locked
@@ -63,8 +63,7 @@ class Display:
             self.console.print(Text.assemble(time.strftime("%Y-%m-%d %H:%M:%S "), line), soft_wrap=True)
 
     def show(self, p: LoopProgress) -> None:
-        if p.steps_per_s is not None:
-            self.rates[p.group] = p.steps_per_s
+        self.rates[p.group] = p.steps_per_s or 0.0
         self.done_steps[p.group] = p.step
         self.mark.setdefault(p.group, (time.time(), p.step))
         if self.bar is not None:

@@ -239,8 +239,8 @@ def test_output_to_a_file_is_plain_lines_each_said_once(tmp_path):
     log = io.StringIO()
     with display.Display([spec], Console(file=log), []) as d:  # a file: no terminal
         d.show(Progress(spec.name, 10_000, 30_000, 157.0))
-        d.show(Progress(spec.name, 10_000, 30_000, 0.0, 12.5, event="eval at 10000: 12.5"))
-        d.show(Progress(spec.name, 30_000, 30_000, 0.0, event="done"))
+        d.show(Progress(spec.name, 10_000, 30_000, 157.0, 12.5, event="eval at 10000: 12.5"))
+        d.show(Progress(spec.name, 30_000, 30_000, 157.0, event="done"))
         d.fail("td3/cartpole-swingup: RuntimeError: [red] is not a style here")
     lines = log.getvalue().splitlines()
     assert [line[20:] for line in lines] == ["sac/cartpole-swingup: eval at 10000: 12.5", "sac/cartpole-swingup: done",
@@ -248,7 +248,7 @@ def test_output_to_a_file_is_plain_lines_each_said_once(tmp_path):
     assert all(re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d:\d\d ", line[:20]) for line in lines)
 
 
-def test_the_bars_show_the_rate_the_loop_measured_not_an_events_zero(tmp_path):
+def test_the_bars_show_the_rate_each_group_last_measured_and_their_sum(tmp_path):
     import io
 
     from rich.console import Console
@@ -259,9 +259,10 @@ def test_the_bars_show_the_rate_the_loop_measured_not_an_events_zero(tmp_path):
     specs = [GroupSpec("smoke", agent, "cartpole-swingup", [0], {"steps": 30_000}, tmp_path)
              for agent in ("sac", "td3")]
     with display.Display(specs, Console(file=io.StringIO(), force_terminal=True), []) as d:
+        d.show(Progress(specs[0].name, 10_000, 30_000, None, 1.0, event="eval at 0: 1.0"))  # nothing measured yet
         d.show(Progress(specs[0].name, 10_000, 30_000, 157.0))
         d.show(Progress(specs[1].name, 20_000, 30_000, 100.0))
-        d.show(Progress(specs[0].name, 10_000, 30_000, 0.0, 12.5, event="eval at 10000: 12.5"))
+        d.show(Progress(specs[0].name, 10_000, 30_000, 157.0, 12.5, event="eval at 10000: 12.5"))
         d.tick()
         shown = {task.description: task.fields["sps"] for task in d.bar.tasks}
     assert shown == {"[bold]all 2 groups": 257.0, "sac/cartpole-swingup seeds 0": 157.0,
@@ -273,10 +274,10 @@ def test_a_groups_log_gives_the_rate_the_loop_measured_on_every_line(tmp_path, m
     from harness.loop import GroupSpec, Progress
 
     def train_group(spec, report, should_stop):
-        report(Progress(spec.name, 0, 600, 0.0, 1.0, event="eval at 0: 1.0"))  # nothing measured yet
+        report(Progress(spec.name, 0, 600, None, 1.0, event="eval at 0: 1.0"))  # nothing measured yet
         report(Progress(spec.name, 300, 600, 157.0))  # within 30 s of the line before: not a line of its own
-        report(Progress(spec.name, 300, 600, 0.0, 2.0, event="eval at 300: 2.0"))
-        report(Progress(spec.name, 600, 600, 0.0, event="done"))
+        report(Progress(spec.name, 300, 600, 157.0, 2.0, event="eval at 300: 2.0"))
+        report(Progress(spec.name, 600, 600, 157.0, event="done"))
 
     monkeypatch.setattr(runner, "train_group", train_group)
     spec = GroupSpec("smoke", "sac", "cartpole-swingup", [0], {"steps": 600}, tmp_path)

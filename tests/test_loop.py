@@ -121,3 +121,26 @@ def test_an_agent_that_does_not_say_its_deterministic_action_is_one_line(tmp_pat
     err = capsys.readouterr().err
     assert err == ("harness: error: agent 'unsaid:Unsaid' lacks eval_action (its deterministic action in words) "
                    "of the agent interface; see docs/agents.md\n"), err
+
+
+def test_every_event_says_the_rate_the_loop_last_measured(tmp_path, monkeypatch):
+    from harness import loop
+
+    clock = [0.0]
+
+    def perf_counter() -> float:  # 0.1 s a call: the loop measures its rate every few steps
+        clock[0] += 0.1
+        return clock[0]
+
+    monkeypatch.setattr(loop.time, "perf_counter", perf_counter)
+    sent = []
+    spec = GroupSpec("smoke", "sac", TASK, [0], suite.load("smoke").config("sac", TASK, TINY), tmp_path)
+    assert train_group(spec, sent.append)
+    events = [p for p in sent if p.event]
+    assert [p.event.split(":")[0] for p in events] == ["eval at 0", "eval at 200", "eval at 400", "done"]
+    assert events[0].steps_per_s is None  # nothing measured before the first evaluation
+    measured = [p.steps_per_s for p in sent if not p.event]
+    assert measured and all(rate > 0 for rate in measured)
+    for event in events[1:]:
+        before = [p.steps_per_s for p in sent[:sent.index(event)] if not p.event]
+        assert event.steps_per_s == before[-1]
