@@ -98,8 +98,8 @@ def spelled(agent: str) -> tuple[str, str]:
     if agent in registry.names():
         return agent, agent
     cls = registry.lookup(agent).cls
-    name = registry.name_of(cls)
-    return name, name if name in registry.names() else registry.own_path(cls)
+    name, path = registry.name_of(cls), registry.own_path(cls)
+    return name, path if name == path.replace(":", ".") else name
 
 
 def _adopt(agent: str, variants: dict[str, Variant]) -> str:

@@ -3,6 +3,7 @@ registers), and its runs record its code: results of other code are another conf
 `run --dry-run` names and refuses to mix."""
 
 import json
+import re
 import shutil
 import sys
 
@@ -188,3 +189,111 @@ class Scaled(sac.SAC):
     assert {"scaled_pkg", "scaled_pkg.impl", "scaled_pkg.consts", "scaled_pkg.later"} <= set(code["sources"])
     (pkg / "consts.py").write_text("SCALE = 2.0\n")
     assert "scaled_pkg.consts changed" in agentcode.difference(code, agentcode.identity("scaled_pkg.impl:Scaled"))
+
+
+# A package that re-exports its agent, as a package's __init__ often does: `reexp_pkg:Scaled` and
+# `reexp_pkg.impl:Scaled` spell one class.
+REEXPORTED = {"reexp_pkg/__init__.py": "from reexp_pkg.impl import Scaled\n",
+              "reexp_pkg/impl.py": AGENT.replace("REDQSAC", "Scaled"),
+              "other_agent.py": AGENT.replace("REDQSAC", "Other")}
+OWN = "reexp_pkg.impl.Scaled"  # its name: the module that defines it
+
+
+def reexporting(folder, monkeypatch, registered: str = "") -> None:
+    """REEXPORTED in `folder`, the working directory and on sys.path, imported afresh; with an
+    installed package's metadata that registers `registered` (entry point lines) where given."""
+    for path, source in REEXPORTED.items():
+        (folder / path).parent.mkdir(exist_ok=True)
+        (folder / path).write_text(source)
+    if registered:
+        dist = folder / "reexp_pkg-0.2.dist-info"
+        dist.mkdir()
+        (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: reexp-pkg\nVersion: 0.2\n")
+        (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINTS}]\n{registered}\n")
+    monkeypatch.syspath_prepend(str(folder))
+    monkeypatch.chdir(folder)
+    for name in [m for m in sys.modules if m.startswith(("reexp_pkg", "other_agent"))]:
+        monkeypatch.delitem(sys.modules, name)
+
+
+def test_a_class_its_package_re_exports_is_one_agent_under_either_module(tmp_path, monkeypatch, capsys):
+    reexporting(tmp_path, monkeypatch)
+    out = tmp_path / "results"
+    assert cli_main(monkeypatch, *run_args("reexp_pkg:Scaled", out)) == 0
+    capsys.readouterr()
+    assert cli_main(monkeypatch, *run_args("reexp_pkg.impl:Scaled", out)) == 0
+    assert "0 run groups to train, 1 run skipped" in capsys.readouterr().out
+    smoke = out / "smoke"
+    assert [p.name for p in (smoke / "runs").iterdir()] == [f"agent={OWN}"]
+    assert store.read_config(store.run_dir(out, "smoke", OWN, TASK, 0))["base_agent"] == "reexp_pkg.impl:Scaled"
+    assert cli_main(monkeypatch, "report", str(smoke), "--out", str(tmp_path / "report"), "--reps", "20") == 0
+    assert set(pd.read_csv(tmp_path / "report" / "tables" / "runs.csv")["agent"]) == {OWN}
+    assert cli_main(monkeypatch, "record", str(smoke), "--agent", "reexp_pkg:Scaled", "--task", TASK,
+                    "--agent-code", "reexp_pkg:Scaled", "--out", str(tmp_path / "played.rrd")) == 0
+
+
+def test_a_class_a_package_registers_by_its_re_export_is_its_entry_point_by_any_module(tmp_path, monkeypatch,
+                                                                                    capsys):
+    from harness import agentcode
+    from harness.suite import spelled
+
+    reexporting(tmp_path, monkeypatch, "scaled-pkg = reexp_pkg:Scaled")
+    for name in ("reexp_pkg.impl:Scaled", "reexp_pkg.impl.Scaled", "reexp_pkg:Scaled", "scaled-pkg"):
+        assert spelled(name) == ("scaled-pkg", "scaled-pkg")
+        assert cli_main(monkeypatch, *run_args(name, tmp_path / "results"), "--dry-run") == 0
+        assert re.search(rf"│ scaled-pkg\s+│ {TASK}", capsys.readouterr().out)
+        assert agentcode.identity(name)["package"] == {"name": "reexp-pkg", "version": "0.2"}
+
+
+@pytest.mark.parametrize("registered, named", [
+    (f"{OWN} = other_agent:Other", OWN),  # the entry point, by its name
+    ("other_agent.Other = reexp_pkg:Scaled", "reexp_pkg.impl:Scaled"),  # the class it registers, by its own
+])
+def test_an_entry_point_named_as_another_classs_module_class_is_refused(registered, named, tmp_path, monkeypatch,
+                                                                       capsys):
+    reexporting(tmp_path, monkeypatch, registered)
+    assert cli_main(monkeypatch, *run_args(named, tmp_path / "results"), "--dry-run") == 2
+    err = capsys.readouterr().err
+    point = registered.partition(" = ")[0]
+    assert err.startswith(f"harness: error: agent {point!r}: the entry point of package reexp-pkg registers ")
+    assert "whose results would go under the same name" in err and err.count("\n") == 1
+    assert not (tmp_path / "results").exists()
+
+
+def test_the_class_an_entry_point_is_named_after_keeps_its_own_name(tmp_path, monkeypatch, capsys):
+    reexporting(tmp_path, monkeypatch, f"{OWN} = other_agent:Other")
+    assert cli_main(monkeypatch, *run_args("reexp_pkg:Scaled", tmp_path / "results"), "--dry-run") == 0
+    assert re.search(rf"│ {re.escape(OWN)}\s+│ {TASK}", capsys.readouterr().out)
+
+
+MADE = '''from agents import sac
+
+
+def make():
+    class Made(sac.SAC):
+        """SAC made by a function"""
+
+        PARAMS = sac.PARAMS
+    return Made
+
+
+Made = make()
+'''
+
+
+def test_a_class_made_inside_a_function_has_no_name_and_is_refused(tmp_path, monkeypatch, capsys):
+    (tmp_path / "made_agent.py").write_text(MADE)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "made_agent", raising=False)
+    assert cli_main(monkeypatch, *run_args("made_agent:Made", tmp_path / "results"), "--dry-run") == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error: agent class make.<locals>.Made of module made_agent cannot be imported "
+                          "by that name") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("code", ["", "no-such-agent", ":Agent"])
+def test_agent_code_that_names_no_agent_is_refused_before_anything_is_imported(code, trained, monkeypatch, capsys):
+    assert cli_main(monkeypatch, "record", str(trained / "smoke"), "--agent", "sac", "--task", TASK,
+                    "--agent-code", code) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error: ") and err.count("\n") == 1 and "importing" not in err
