@@ -241,3 +241,15 @@ def test_an_agent_without_a_check_is_complete():
     from agents.protocol import missing
 
     assert not hasattr(ddpg.DDPG, "check_params") and missing(ddpg.DDPG) == []
+
+
+def test_a_module_of_the_working_directory_that_a_standard_one_shadows_says_which_was_imported(tmp_path, monkeypatch,
+                                                                                              capsys):
+    (tmp_path / "json.py").write_text(ENSEMBLE.replace("Ensemble", "X"))
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", "json:X", "--out", str(tmp_path / "out"),
+                    "--dry-run") == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"harness: error: agent 'json:X': module json has no 'X'; the json imported is the standard "
+                          f"library's, {sys.modules['json'].__file__}, not {tmp_path / 'json.py'} of the working "
+                          "directory") and err.count("\n") == 1
