@@ -60,9 +60,10 @@ def class_path(name: str) -> str | None:
 
 
 def canonical(name: str) -> str:
-    """The one name of the agent `name` spells (see the module's docstring), without importing any
-    code: what a results folder, a report and `harness list` call it. A name that spells no class is
-    returned as it is, for the caller to find or refuse."""
+    """The one name of the agent `name` spells (see the module's docstring), as far as the name
+    tells without importing any code: how `report`, `seeds` and `evaluate` find its folder. It is
+    `name_of`'s but for a class named by a module that re-exports it, which only an import tells.
+    A name that spells no class is returned as it is, for the caller to find or refuse."""
     points = entry_points()
     if name in AGENTS or name in points:
         return name
