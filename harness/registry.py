@@ -98,6 +98,7 @@ def name_of(cls: type) -> str:
 
 
 def loaded(point: importlib.metadata.EntryPoint) -> object:
+    """What an entry point loads, or None: one that fails to load cannot be the class at hand."""
     try:
         return point.load()
     except Exception:  # a package's own code runs here: whatever it raises, it registers no class
@@ -106,8 +107,8 @@ def loaded(point: importlib.metadata.EntryPoint) -> object:
 
 def check_point_name(point: importlib.metadata.EntryPoint, cls: type) -> None:
     """Refuse an entry point whose name reads as `module.Class` of a class other than `cls`, the one
-    it registers: that class's results would go under the same name. A name that cannot be a
-    module.Class (`scaled-sac`) never collides, so it is the fix this names."""
+    it registers: that class's results would go under the same name. Refused, not renamed, so that
+    a folder is never named by a name nobody typed; one that cannot be a module.Class never collides."""
     spellings = (own_path(cls).replace(":", "."), f"{point.module}.{point.attr}")
     if class_path(point.name) is None or point.name in spellings:
         return
