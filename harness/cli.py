@@ -364,13 +364,13 @@ def report(
     from harness import registry
     from harness.report import write_report
 
-    names = None if agents is None else [registry.canonical(n.strip()) for n in agents.split(",") if n.strip()]
+    names = None if agents is None else [registry.reported(n.strip()) for n in agents.split(",") if n.strip()]
     if names == []:
         raise UserError("--agents names no agent; give a comma-separated list, e.g. sac,td3")
     if baseline is not None and pair:
         raise UserError("give --baseline or --pair, not both: the pairs named are the pairs compared")
-    pairs = [tuple(registry.canonical(name) for name in parse_pair(p)) for p in pair]
-    baseline = None if baseline is None else registry.canonical(baseline)
+    pairs = [tuple(registry.reported(name) for name in parse_pair(p)) for p in pair]
+    baseline = None if baseline is None else registry.reported(baseline)
     if out is not None and not out.strip():  # Path("") would be the working directory
         raise UserError("--out is empty; give a folder for the report, e.g. --out reports/dmc5")
     target = Path(out) if out is not None else Path("reports") / directories[0].resolve().name
@@ -398,7 +398,7 @@ def seeds(
     from harness import registry
     from harness.seedcount import compare
 
-    for line in compare(directory, registry.canonical(a), registry.canonical(b), task, delta):
+    for line in compare(directory, registry.reported(a), registry.reported(b), task, delta):
         console.print(line, markup=False, highlight=False, soft_wrap=True)
 
 
@@ -479,7 +479,7 @@ def evaluate(
     except ValueError:
         raise UserError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
     if names["agents"] is not None:
-        names["agents"] = [registry.canonical(name) for name in names["agents"]]
+        names["agents"] = [registry.reported(name) for name in names["agents"]]
     rows, without = ev.evaluate_folder(directory, episodes, names["agents"], names["tasks"], seed_ids,
                                        user_agents(agent_code))
     store.write_rows(target, rows, store.POLICY_EVAL_SCHEMA)

@@ -11,9 +11,9 @@ A name is one of
 Each class has one name, which its results go under and every command shows: a built-in agent's
 key; the entry point's name for a class a package registers; else `module.Class` of the module
 that defines it, whichever module a spelling names it by (a package may re-export it). `run` and
-`record`, which import the class, name it from the class itself (`name_of`); `report` and
-`status`, which import no agent code, read folders so named and take a spelling as `canonical`
-says. An entry point's name that reads as `module.Class` must be a spelling of the class it
+`record`, which import the class, name it from the class itself (`name_of`); the commands
+that read folders so named take a spelling as `reported` says, importing only a `module:Class`
+the user names. An entry point's name that reads as `module.Class` must be a spelling of the class it
 registers (`check_point_name`): else it would share a results folder with that other class.
 
 An agent from outside `agents/` is a class that satisfies `agents.protocol.Agent` and declares
@@ -72,6 +72,20 @@ def canonical(name: str) -> str:
         return name
     registered = (ep.name for ep in points.values() if ep.name not in AGENTS and f"{ep.module}:{ep.attr}" == path)
     return next(registered, path.replace(":", "."))
+
+
+def reported(name: str) -> str:
+    """The one name of a spelling, for the commands that read folders (`report`, `seeds`,
+    `evaluate`): `canonical`, except that a `module:Class` spelling is imported where it can be, since
+    only the class itself tells which module defines it where a package re-exports it. A spelling
+    that does not import here is taken as `canonical` reads it: the results may come from a machine
+    that had the agent's package."""
+    if ":" not in name:
+        return canonical(name)
+    try:
+        return name_of(lookup(name).cls)
+    except UserError:
+        return canonical(name)
 
 
 def own_path(cls: type) -> str:

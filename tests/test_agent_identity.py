@@ -228,6 +228,10 @@ def test_a_class_its_package_re_exports_is_one_agent_under_either_module(tmp_pat
     assert store.read_config(store.run_dir(out, "smoke", OWN, TASK, 0))["base_agent"] == "reexp_pkg.impl:Scaled"
     assert cli_main(monkeypatch, "report", str(smoke), "--out", str(tmp_path / "report"), "--reps", "20") == 0
     assert set(pd.read_csv(tmp_path / "report" / "tables" / "runs.csv")["agent"]) == {OWN}
+    for spelling in ("reexp_pkg:Scaled", "reexp_pkg.impl:Scaled", OWN):  # a report takes each spelling too
+        assert cli_main(monkeypatch, "report", str(smoke), "--agents", spelling, "--out", str(tmp_path / spelling),
+                        "--reps", "20") == 0
+        assert set(pd.read_csv(tmp_path / spelling / "tables" / "runs.csv")["agent"]) == {OWN}
     assert cli_main(monkeypatch, "record", str(smoke), "--agent", "reexp_pkg:Scaled", "--task", TASK,
                     "--agent-code", "reexp_pkg:Scaled", "--out", str(tmp_path / "played.rrd")) == 0
 
