@@ -15,7 +15,6 @@ import pytest
 from conftest import cli_main
 from harness import store, suite
 from harness.env import make
-from harness.loop import GroupSpec, train_group
 
 # How far above a random policy every agent of the smoke suite must end, in return of the maximum
 # 200. When set, on seeds 0 and 1: sac 195.9, sac-fixed 191.3, ddpg 192.5, td3 182.7 at the final
@@ -70,20 +69,32 @@ def test_the_smoke_suite_trains_on_finite_losses(smoke):
     assert np.isfinite(train["critic_loss"].dropna()).all() and train["critic_loss"].notna().any()
 
 
+# sac on two of Gymnasium's MuJoCo tasks through `harness run` and `harness report`: the SAC paper's
+# settings but networks of 128 units and batches of 128 (a quarter of its cost per update, so that both
+# tasks, one per core, fit the test run), 30k steps of which 5k random, 2 seeds, 5 evaluation episodes.
+GYM_STEPS, GYM_EPISODES = 30_000, 5
+GYM_SETTINGS = {"eval_every": GYM_STEPS, "eval_episodes": GYM_EPISODES, "episode_steps": 1000, "init_steps": 5000,
+                "hidden": 128, "batch_size": 128, "replay_size": GYM_STEPS, "lr": 3e-4, "value_episodes": 0,
+                "record": "false", "precision": '"fp32"'}
+# How far above uniform-random actions each task's mean final return must be. When set, this test's run
+# ended at: HalfCheetah-v5 seeds 0 and 1 1454.8 and 1772.1 (mean 1613.4) against random's -294.4; Hopper-v5
+# 239.1 and 370.9 (mean 305.0) against random's 23.7; 15 min beside two niced training processes.
+GYM_MARGINS = {"gym:HalfCheetah-v5": 800.0, "gym:Hopper-v5": 150.0}
+
+
 @pytest.mark.slow
-@pytest.mark.long  # about 12 min a task on 2 idle cores (estimated): past what CI's test run can hold
-@pytest.mark.parametrize("task, margin", [("gym:HalfCheetah-v5", 1000.0), ("gym:Hopper-v5", 300.0)])
-def test_sac_learns_gymnasium_mujoco_above_a_random_policy(tmp_path, task, margin):
-    # The SAC paper's settings but 30k steps, 5k of them random, and 5 evaluation episodes. When
-    # written, HalfCheetah-v5's two seeds ended at a mean of 1634.6 against random's -294.4.
-    steps, episodes = 30_000, 5
-    cfg = suite.load("smoke").config("sac", task, {"steps": steps, "eval_every": steps, "eval_episodes": episodes,
-                                                   "episode_steps": 1000, "init_steps": 5000, "hidden": 256,
-                                                   "batch_size": 256, "replay_size": steps, "lr": 3e-4,
-                                                   "value_episodes": 0, "record": False, "precision": "fp32"})
-    train_group(GroupSpec("learn", "sac", task, [0, 1], cfg, tmp_path), lambda p: None)
-    evals = store.load(tmp_path / "learn")
-    final = evals.loc[evals["step"] == steps, "return"].mean()
-    random = random_policy_returns(task, [0, 1], episodes, 1000)
-    print(f"{task}: sac {final:.1f} at {steps} steps, random {random:.1f}")
-    assert final >= random + margin, f"{task}: sac {final:.1f} at {steps} steps, random {random:.1f}"
+def test_sac_learns_gymnasium_mujoco_above_a_random_policy_in_its_report(tmp_path, monkeypatch):
+    sets = [arg for key, value in GYM_SETTINGS.items() for arg in ("--set", f"{key}={value}")]
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", "sac", "--tasks", ",".join(GYM_MARGINS),
+                    "--seeds", "2", "--steps", str(GYM_STEPS), *sets, "--workers", "2",
+                    "--out", str(tmp_path / "results")) == 0
+    out = tmp_path / "report"
+    assert cli_main(monkeypatch, "report", str(tmp_path / "results" / "smoke"), "--out", str(out), "--reps", "50") == 0
+    perf = pd.read_csv(out / "tables" / "performance.csv")
+    for task, margin in GYM_MARGINS.items():
+        row = perf[(perf["budget"] == "final") & (perf["agent"] == "sac") & (perf["task"] == task)].iloc[0]
+        random = random_policy_returns(task, [0, 1], GYM_EPISODES, 1000)
+        print(f"{task}: sac {row['mean']:.1f} at {row['step']} steps, random {random:.1f}")
+        assert row["step"] == GYM_STEPS
+        assert row["mean"] >= random + margin, f"{task}: sac {row['mean']:.1f}, random {random:.1f}"
+    assert "D4RL random" in (out / "report.md").read_text()  # both tasks scored by their published anchors
