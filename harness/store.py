@@ -315,6 +315,16 @@ def evaluated_to_its_end(run: Path) -> int | None:
     return int(frame["step"].max())
 
 
+def last_evaluated(run: Path) -> int | None:
+    """The last step a run's evals.parquet holds, read as `load` reads it, or None where it has none
+    that reads."""
+    try:
+        frame = read_rows(run / "evals.parquet", EVAL_SCHEMA, MAX_ROWS)
+    except ValueError:  # no file, or one `load` refuses
+        return None
+    return None if frame.empty else int(frame["step"].max())
+
+
 def write_rows(path: Path, rows: list[dict], schema: pa.Schema) -> None:
     """Write rows as a parquet file of exactly `schema` (a column a row lacks is null)."""
     table = pa.Table.from_pylist([{f.name: r.get(f.name) for f in schema} for r in rows], schema=schema)
@@ -516,6 +526,15 @@ def export_done(root: Path, dest: Path, done: Callable[[Path], bool],
             missing = [name for name in RESULT_FILES if not (run / name).is_file()]
             if missing:
                 warnings.warn(f"{run} is done but has no {', '.join(missing)}; left out", stacklevel=2)
+                left.append(run)
+                continue
+            # A run restarted from step 0 (its machine lost) must not replace the further evaluations
+            # an earlier export of it keeps: those are its only copy until the restart passes them.
+            there, here = last_evaluated(Path(dest) / run.relative_to(root)), last_evaluated(run)
+            if there is not None and (here is None or here < there):
+                warnings.warn(f"{Path(dest) / run.relative_to(root)} is evaluated to step {there:,} and {run} only "
+                              f"to {'no step' if here is None else f'step {here:,}'}; the further copy is kept",
+                              stacklevel=2)
                 left.append(run)
                 continue
             names = RESULT_FILES + tuple(n for n in LATER_FILES if (run / n).is_file())

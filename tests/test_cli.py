@@ -133,6 +133,36 @@ def test_export_partial_also_copies_stopped_runs_marked_so_without_a_policy(tiny
     pd.testing.assert_frame_equal(pd.read_parquet(copy / "evals.parquet"), pd.read_parquet(stopped / "evals.parquet"))
 
 
+def test_export_keeps_a_further_copy_of_a_run_over_its_restart_from_step_0(tiny_run, tmp_path, monkeypatch, capsys):
+    out, _ = tiny_run
+    suite_dir = tmp_path / "smoke"
+    shutil.copytree(out / "smoke", suite_dir)
+    run = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
+    runstate.stop(run, 400, None)
+    dest = tmp_path / "committed"
+    assert cli_main(monkeypatch, "export", str(suite_dir), str(dest), "--partial") == 0
+    copy = dest / run.relative_to(suite_dir)
+    committed = pd.read_parquet(copy / "evals.parquet")
+    full = pd.read_parquet(run / "evals.parquet")
+    assert committed["step"].max() == 400
+
+    # Its machine lost, the run starts again from step 0 and has evaluated only step 0 at the next stop.
+    full[full["step"] == 0].to_parquet(run / "evals.parquet", index=False)
+    runstate.stop(run, 100, None)
+    capsys.readouterr()
+    assert cli_main(monkeypatch, "export", str(suite_dir), str(dest), "--partial") == 0
+    assert re.search(r"evaluated to step 400 and .* only to step 0; the further copy is kept",
+                     " ".join(capsys.readouterr().err.split()))
+    pd.testing.assert_frame_equal(pd.read_parquet(copy / "evals.parquet"), committed)
+    assert runstate.read(copy)["step"] == 400
+
+    # Once the restart is as far, its copy replaces the earlier one.
+    full.to_parquet(run / "evals.parquet", index=False)
+    runstate.finish(run, 400, None)
+    assert cli_main(monkeypatch, "export", str(suite_dir), str(dest)) == 0
+    assert runstate.read(copy)["state"] == "done"
+
+
 @pytest.mark.parametrize("inside", ["runs", "runs/agent=sac/task=cartpole-swingup/seed=0"])
 def test_export_into_its_own_source_is_refused_and_writes_nothing(tiny_run, tmp_path, monkeypatch, capsys, inside):
     out, _ = tiny_run
