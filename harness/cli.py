@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from harness import runstate, store
+from harness import runstate, store, workdir
 from harness.untrusted import shown
 from harness.errors import UserError, unknown
 
@@ -95,16 +95,6 @@ def parse_pair(text: str) -> tuple[str, str]:
     return parts[0], parts[1]
 
 
-def import_from_working_dir() -> None:
-    """Let a `module:Class` the user names find its module in the working directory, as `python -m`
-    would, but no other import: only the modules of names the user gives (`run`'s suite and --agents,
-    --agent-code, `list --params`, `check-agent`) are looked for there (`harness.workdir`). Report
-    and status import no agent code, and nothing a results folder names is ever imported."""
-    from harness import workdir
-
-    workdir.search(os.getcwd())
-
-
 def check_ray(address: str | None, device: str, cpus: float, gpus: float) -> None:
     """Ray is an optional extra, and it hides the GPUs from a task that asks for none."""
     import importlib.util
@@ -151,7 +141,6 @@ def run(
     if not out.strip():  # Path("") would be the working directory
         raise UserError("--out is empty; give a results folder, e.g. --out results")
     root = Path(out)
-    import_from_working_dir()  # every agent a run trains is named by the user: its suite file or --agents
     s = suites.load(suite)
     seed_ids = parse_seeds(seeds, seed_list, s.seeds)
     if agents is not None:
@@ -232,8 +221,6 @@ def list_(
     from harness.paramdocs import show
 
     if params is not None:
-        if registry.class_path(params):
-            import_from_working_dir()
         table = Table("key", "default", "range", "meaning", "source")
         own_first = sorted(config.params(params).items(), key=lambda item: item[0] in config.LOOP_PARAMS)
         for key, p in own_first:
@@ -281,6 +268,19 @@ def status(directory: Annotated[Path, typer.Argument(help="a suite's results fol
 
 AGENT_CODE_HELP = ("an outside agent a run names (module:Class, or a name an installed package registers) whose "
                    "code to import: only ever the code you name here; repeatable")
+ENV_CODE_HELP = ("the module of a task gym:MODULE:<id> a run names, to import for its environment: a results "
+                 "folder's tasks import only the modules you name here; repeatable")
+
+
+def user_envs(modules: list[str]) -> None:
+    """Let the tasks `gym:<module>:<id>` of the modules the user named with --env-code make their
+    environments (`workdir.named`), finding a module in the working directory as `run` does."""
+    from harness import workdir
+
+    for module in modules:
+        if not module.strip() or ":" in module:
+            raise UserError(f"--env-code takes a module, e.g. my_envs; got {module!r}")
+        workdir.name(module)
 
 
 def user_agents(names: list[str]) -> dict:
@@ -295,8 +295,6 @@ def user_agents(names: list[str]) -> dict:
         registry.check_name(name)
     code = {}
     for name in names:
-        if registry.class_path(name):
-            import_from_working_dir()
         print(f"harness: importing user code for agent {name} (--agent-code)", file=sys.stderr)
         code[name] = registry.lookup(name)
     return code
@@ -334,7 +332,7 @@ def record(
         if agent is None:
             raise UserError("give --agent A, or --compare for every agent of the task")
         # A class the user lets it import is named as `run` names its folder, from the class itself.
-        name = registry.name_of(code[agent].cls) if agent in code else registry.canonical(agent)
+        name = registry.name_of(code[agent].cls) if agent in code else registry.reported(agent)
         summary = rec.record_run(rec.find_run(directory, name, task, seed), n, out, episodes, code)
     size = summary.path.stat().st_size / 1e6
     console.print(f"wrote {summary.path} ({size:.1f} MB: {summary.steps} steps, {summary.frames} camera frames, "
@@ -409,6 +407,7 @@ def export(
     partial: Annotated[bool, typer.Option(help="also runs stopped part-way (their status says interrupted at step "
                                                "N): their evaluations so far, to commit at a working stop")] = False,
     agent_code: Annotated[list[str], typer.Option(help=AGENT_CODE_HELP)] = [],
+    env_code: Annotated[list[str], typer.Option(help=ENV_CODE_HELP)] = [],
 ) -> None:
     """Copy done runs' config, status, evaluation and training files to DEST (a folder to commit), with
     each run's final policy as its actor's weights (policy/step_<N>.safetensors); checkpoints, the
@@ -423,6 +422,7 @@ def export(
     if directory.resolve().is_relative_to(dest.resolve()):
         raise UserError(f"{dest} holds the results folder {directory}; give a folder outside it")
     code = user_agents(agent_code)
+    user_envs(env_code)
 
     def kept(run: Path) -> bool:
         st = runstate.read(run)
@@ -458,11 +458,13 @@ def evaluate(
     seeds: Annotated[str | None, typer.Option(help="comma-separated seeds, e.g. 0,3 (default: all)")] = None,
     out: Annotated[Path | None, typer.Option(help="the .parquet file (default: DIRECTORY/evaluate.parquet)")] = None,
     agent_code: Annotated[list[str], typer.Option(help=AGENT_CODE_HELP)] = [],
+    env_code: Annotated[list[str], typer.Option(help=ENV_CODE_HELP)] = [],
 ) -> None:
     """Play saved policies' deterministic action again, without training, from the initial states of
     their run's final evaluation on: one parquet row per episode."""
     from harness import evaluate as ev
     from harness import registry
+    from harness.env import check_task
 
     if episodes is not None and episodes <= 0:
         raise UserError(f"--episodes must be positive, got {episodes}")
@@ -480,6 +482,9 @@ def evaluate(
         raise UserError(f"--seeds must be comma-separated integers, got {seeds!r}") from None
     if names["agents"] is not None:
         names["agents"] = [registry.reported(name) for name in names["agents"]]
+    for task in names["tasks"] or []:
+        check_task(task)
+    user_envs(env_code)
     rows, without = ev.evaluate_folder(directory, episodes, names["agents"], names["tasks"], seed_ids,
                                        user_agents(agent_code))
     store.write_rows(target, rows, store.POLICY_EVAL_SCHEMA)
@@ -549,8 +554,6 @@ def check_agent(
     from harness import conformance, registry
     from harness.env import check_task
 
-    if registry.class_path(name):
-        import_from_working_dir()
     task = check_task(task or conformance.TASK)
     import torch
 
@@ -623,6 +626,9 @@ def main() -> None:
     global console
     console = stdout_console()  # for the stdout of this call, which a caller in-process may have redirected
     warnings.showwarning = one_line_warning
+    # Only the modules of names the user gives (agents, tasks, --agent-code, --env-code) are looked for in
+    # the working directory, as `python -m` would find them, and no other import (`harness.workdir`).
+    workdir.search(os.getcwd())
     try:
         code = app(standalone_mode=False, prog_name="harness")
     except ClickUsageError as e:  # a missing or malformed option: one line, like every user mistake

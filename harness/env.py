@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness import workdir
+
 GYM_PREFIX = "gym:"
 
 
@@ -132,8 +134,12 @@ def backend(task: str) -> type[Env]:
 
 
 def check_task(task: str) -> str:
-    """`task` where its backend knows it (`dmc` by its list of tasks, `gymenv` by Gymnasium's
-    registry), else a UserError that says what is wrong."""
+    """`task`, which the user names (`--tasks`, a suite file, `--task`), where its backend knows it
+    (`dmc` by its list of tasks, `gymenv` by Gymnasium's registry), else a UserError that says what
+    is wrong. A module the task names (`gym:<module>:<id>`) may then be imported, and found in the
+    working directory (`harness.workdir`); a task read from a results folder goes to `make` unnamed."""
+    if task.startswith(GYM_PREFIX) and (module := task.removeprefix(GYM_PREFIX).rpartition(":")[0]):
+        workdir.name(module)
     backend(task).check(task)
     return task
 

@@ -42,7 +42,10 @@ def env_id(task: str) -> str:
                         "the environment under an id without '/'")
     module, _, registered = name.rpartition(":")
     if module:
-        workdir.name(module)  # the user named it, as an outside agent's module is named
+        if not workdir.named(module):
+            raise UserError(f"task {task!r} names the module {module}, which the harness imports only for a task you "
+                            f"name (run's --tasks or suite, record's --task, evaluate's --tasks, --env-code {module}): "
+                            "a results folder cannot choose code to import")
         try:
             importlib.import_module(module)
         except Exception as e:

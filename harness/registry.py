@@ -12,7 +12,7 @@ Each class has one name, which its results go under and every command shows: a b
 key; the entry point's name for a class a package registers; else `module.Class` of the module
 that defines it, whichever module a spelling names it by (a package may re-export it). `run` and
 `record`, which import the class, name it from the class itself (`name_of`); the commands
-that read folders so named take a spelling as `reported` says, importing only a `module:Class`
+that read folders so named take a spelling as `reported` says, importing only a class's spelling
 the user names. An entry point's name that reads as `module.Class` must be a spelling of the class it
 registers (`check_point_name`): else it would share a results folder with that other class.
 
@@ -75,12 +75,13 @@ def canonical(name: str) -> str:
 
 
 def reported(name: str) -> str:
-    """The one name of a spelling, for the commands that read folders (`report`, `seeds`,
-    `evaluate`): `canonical`, except that a `module:Class` spelling is imported where it can be, since
-    only the class itself tells which module defines it where a package re-exports it. A spelling
-    that does not import here is taken as `canonical` reads it: the results may come from a machine
-    that had the agent's package."""
-    if ":" not in name:
+    """The one name of a spelling, for the commands that read folders (`report`, `seeds`, `evaluate`,
+    `record`): `canonical`, except that a spelling of a class (`module:Class`, `module.Class`) is
+    imported where it can be, since only the class itself tells which module defines it where a
+    package re-exports it, or which entry point registers it by another module. A spelling that does
+    not import here is taken as `canonical` reads it: the results may come from a machine that had
+    the agent's package."""
+    if name in AGENTS or name in entry_points() or class_path(name) is None:
         return canonical(name)
     try:
         return name_of(lookup(name).cls)

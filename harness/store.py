@@ -374,7 +374,7 @@ def check_tree(root: Path) -> None:
     one run's files with another's. Every command checks the folders it touches with this
     before it reads or writes anything in them. A link to a file that stays inside is read as
     the file; writing a file replaces the link (`atomic_write`), never what it points to. Logs
-    are the exception, appended to in place, so a linked log is refused too.
+    are the exception, appended to in place, so a linked log is refused too, a hard link among them.
     """
     root = Path(root)
     if not root.exists():
@@ -392,6 +392,11 @@ def check_tree(root: Path) -> None:
                     raise UserError(f"{path} is a symlink to {target}; the harness writes into a results folder's "
                                     "folders and logs and never through a link: make it a copy of its own, or "
                                     "remove it")
+            elif path.parent.name == "logs" and path.is_file() and (links := path.stat().st_nlink) > 1:
+                # A hard link names no path outside, but appending writes wherever its other names are.
+                raise UserError(f"{path} is a hard link (one file of {links} names); the harness appends to a log in "
+                                "place and never to a file shared with another path: make it a copy of its own, or "
+                                "remove it")
 
 
 def check_output(folder: Path) -> None:

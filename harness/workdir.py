@@ -48,6 +48,14 @@ def name(module: str) -> None:
         finder.names.add(top)
 
 
+def named(module: str) -> bool:
+    """Whether the user named the top-level package of `module` (`name`), where a command line
+    searches (`search`); without one, a Python caller chose it. A results folder names modules too
+    (a task `gym:<module>:<id>` in its config.json): those are never imported unless named."""
+    finder = _finder()
+    return finder is None or module.partition(".")[0] in finder.names
+
+
 def shadowed(module: str) -> str:
     """Where the folder searched holds a file of the top-level module of `module` but another module of
     that name was imported (an installed or standard one always wins): a clause saying which file was

@@ -200,8 +200,8 @@ OWN = "reexp_pkg.impl.Scaled"  # its name: the module that defines it
 
 
 def reexporting(folder, monkeypatch, registered: str = "") -> None:
-    """REEXPORTED in `folder`, the working directory and on sys.path, imported afresh; with an
-    installed package's metadata that registers `registered` (entry point lines) where given."""
+    """REEXPORTED in `folder`, the working directory, imported afresh; with an installed package's
+    metadata that registers `registered` (entry point lines) where given, the folder on sys.path."""
     for path, source in REEXPORTED.items():
         (folder / path).parent.mkdir(exist_ok=True)
         (folder / path).write_text(source)
@@ -210,7 +210,7 @@ def reexporting(folder, monkeypatch, registered: str = "") -> None:
         dist.mkdir()
         (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: reexp-pkg\nVersion: 0.2\n")
         (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINTS}]\n{registered}\n")
-    monkeypatch.syspath_prepend(str(folder))
+        monkeypatch.syspath_prepend(str(folder))
     monkeypatch.chdir(folder)
     for name in [m for m in sys.modules if m.startswith(("reexp_pkg", "other_agent"))]:
         monkeypatch.delitem(sys.modules, name)
@@ -228,12 +228,13 @@ def test_a_class_its_package_re_exports_is_one_agent_under_either_module(tmp_pat
     assert store.read_config(store.run_dir(out, "smoke", OWN, TASK, 0))["base_agent"] == "reexp_pkg.impl:Scaled"
     assert cli_main(monkeypatch, "report", str(smoke), "--out", str(tmp_path / "report"), "--reps", "20") == 0
     assert set(pd.read_csv(tmp_path / "report" / "tables" / "runs.csv")["agent"]) == {OWN}
-    for spelling in ("reexp_pkg:Scaled", "reexp_pkg.impl:Scaled", OWN):  # a report takes each spelling too
+    for spelling in ("reexp_pkg:Scaled", "reexp_pkg.Scaled", "reexp_pkg.impl:Scaled", OWN):  # report takes each
         assert cli_main(monkeypatch, "report", str(smoke), "--agents", spelling, "--out", str(tmp_path / spelling),
                         "--reps", "20") == 0
         assert set(pd.read_csv(tmp_path / spelling / "tables" / "runs.csv")["agent"]) == {OWN}
-    assert cli_main(monkeypatch, "record", str(smoke), "--agent", "reexp_pkg:Scaled", "--task", TASK,
-                    "--agent-code", "reexp_pkg:Scaled", "--out", str(tmp_path / "played.rrd")) == 0
+    for spelling in ("reexp_pkg:Scaled", "reexp_pkg.Scaled"):
+        assert cli_main(monkeypatch, "record", str(smoke), "--agent", spelling, "--task", TASK,
+                        "--agent-code", "reexp_pkg:Scaled", "--out", str(tmp_path / "played.rrd")) == 0
 
 
 def test_a_class_a_package_registers_by_its_re_export_is_its_entry_point_by_any_module(tmp_path, monkeypatch,
@@ -247,6 +248,11 @@ def test_a_class_a_package_registers_by_its_re_export_is_its_entry_point_by_any_
         assert cli_main(monkeypatch, *run_args(name, tmp_path / "results"), "--dry-run") == 0
         assert re.search(rf"│ scaled-pkg\s+│ {TASK}", capsys.readouterr().out)
         assert agentcode.identity(name)["package"] == {"name": "reexp-pkg", "version": "0.2"}
+    assert cli_main(monkeypatch, *run_args("scaled-pkg", tmp_path / "results")) == 0
+    for name in ("reexp_pkg.impl.Scaled", "reexp_pkg.impl:Scaled", "reexp_pkg.Scaled"):
+        assert cli_main(monkeypatch, "report", str(tmp_path / "results" / "smoke"), "--agents", name,
+                        "--out", str(tmp_path / name), "--reps", "20") == 0
+        assert set(pd.read_csv(tmp_path / name / "tables" / "runs.csv")["agent"]) == {"scaled-pkg"}
 
 
 @pytest.mark.parametrize("registered, named", [

@@ -250,6 +250,15 @@ def test_a_users_own_environment_trains_through_the_command_line(cliff):
         assert store.read_json(store.run_in(cliff, "sac", "gym:my_envs:Cliff-v0", seed) / "status.json")["state"] == "done"
 
 
+def test_a_users_own_environment_exports_its_policies_only_with_its_module_named(cliff, tmp_path, monkeypatch,
+                                                                                capsys):
+    monkeypatch.chdir(EXAMPLES)
+    assert cli_main(monkeypatch, "export", str(cliff), str(tmp_path / "without")) == 0
+    assert "with 0 final policies" in " ".join(capsys.readouterr().out.split())
+    assert cli_main(monkeypatch, "export", str(cliff), str(tmp_path / "with"), "--env-code", "my_envs") == 0
+    assert "with 2 final policies" in " ".join(capsys.readouterr().out.split())
+
+
 def test_a_recording_shows_the_environments_own_mujoco_scene(tmp_path):
     task = "gym:Hopper-v5"
     cfg = config(task, steps=60, eval_every=60, episode_steps=30, init_steps=30, eval_episodes=1, record=True)

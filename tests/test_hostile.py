@@ -109,6 +109,19 @@ def test_linked_logs_rollouts_policies_or_checkpoints_are_refused(trained, tmp_p
     assert sorted(p.name for p in target.iterdir()) == ["precious.txt"]
 
 
+def test_a_log_hard_linked_to_a_file_outside_is_refused_and_the_file_is_not_written(trained, tmp_path, monkeypatch,
+                                                                                    capsys):
+    root, target = copy_of(trained, tmp_path), outside(tmp_path)
+    logs = root / "smoke" / "logs"
+    logs.mkdir(exist_ok=True)
+    log = store.log_path(root, "smoke", "sac", TASK)
+    log.unlink(missing_ok=True)
+    log.hardlink_to(target / "precious.txt")
+    assert cli_main(monkeypatch, *RUN, "--out", str(root), "--force") == 2
+    one_line_error(capsys, "is a hard link", "a copy of its own")
+    assert (target / "precious.txt").read_text() == "keep me"
+
+
 def test_a_link_that_stays_inside_the_folder_is_fine(trained, tmp_path, monkeypatch, capsys):
     root = copy_of(trained, tmp_path)
     run = store.run_dir(root, "smoke", "sac", TASK, 0)
@@ -409,7 +422,38 @@ def test_only_a_name_the_user_gives_finds_code_in_the_working_directory(trained,
     monkeypatch.chdir(tmp_path)
     args = {"report": ["--out", str(tmp_path / "r"), "--reps", "20"], "export": [str(tmp_path / "e")]}
     assert cli_main(monkeypatch, command, str(root / "smoke"), *args.get(command, [])) == 0
-    assert str(tmp_path) not in sys.path and workdir.searched() is None
+    assert str(tmp_path) not in sys.path and workdir.searched()[1] == []
+
+
+@pytest.mark.parametrize("module", ["notes", "this"])
+def test_a_task_module_a_config_names_is_imported_by_no_command_but_as_the_user_names_it(trained, tmp_path,
+                                                                                         monkeypatch, capsys, module):
+    # Only config.json says the run is of `gym:<module>:Hopper-v5`; its folder still says cartpole-swingup.
+    root = copy_of(trained, tmp_path)
+    run = store.run_dir(root, "smoke", "sac", TASK, 0)
+    meta = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**meta, "task": f"gym:{module}:Hopper-v5"}))
+    (tmp_path / "notes.py").write_text(PLANTED)  # in the working directory
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delitem(sys.modules, "this", raising=False)  # `import this` prints the Zen only once
+
+    def ran() -> bool:
+        captured = capsys.readouterr()
+        return "Beautiful is better" in captured.out + captured.err or (tmp_path / "planted-ran").exists() \
+            or "this" in sys.modules
+
+    refusal = f"names the module {module}, which the harness imports only for a task you name"
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "e")) == 0
+    assert refusal in " ".join(capsys.readouterr().err.split()) and not ran()
+    assert cli_main(monkeypatch, "evaluate", str(root / "smoke"), "--episodes", "1") == 2
+    one_line_error(capsys, refusal, f"--env-code {module}")
+    assert not ran()
+    assert cli_main(monkeypatch, "record", str(root / "smoke"), "--agent", "sac", "--task", TASK) == 2
+    one_line_error(capsys, refusal)
+    assert not ran()
+    # Named by the user, the module is imported (and found in the working directory, as `run` finds it).
+    assert cli_main(monkeypatch, "export", str(root / "smoke"), str(tmp_path / "e"), "--env-code", module) == 0
+    assert ran()
 
 
 # A module of the working directory that an installed package (pandas: pytz) or a spawned worker
