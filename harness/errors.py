@@ -11,7 +11,7 @@ def unknown(kind: str, name: str, choices: list[str]) -> UserError:
     """'unknown task 'walker-rn'; did you mean walker-run? valid: ...' with closest match first."""
     close = difflib.get_close_matches(name, choices, n=3, cutoff=0.5)
     rest = [c for c in choices if c not in close]
-    hint = f"; did you mean {' or '.join(close)}?" if close else ""
+    hint = f"; did you mean {' or '.join(close)}?" if close else ";"
     shown = close + rest
     more = f", ... ({len(shown) - 12} more)" if len(shown) > 12 else ""
     return UserError(f"unknown {kind} {name!r}{hint} valid: {', '.join(shown[:12])}{more}")

@@ -860,3 +860,13 @@ def test_any_train_column_is_drawn_over_steps(suite, tmp_path, monkeypatch, caps
     err = capsys.readouterr().err
     assert err.startswith("harness: error: --plot-train: no values of 'spread' in the runs' train.parquet (columns "
                           "with values: return, length, alpha, entropy, steps_per_s)") and err.count("\n") == 1
+
+
+def test_a_train_column_of_one_episode_is_drawn_as_a_point():
+    from harness.report.train_columns import column_figure
+
+    train = pd.DataFrame({"agent": ["sac", "sac"], "task": ["cartpole-swingup"] * 2, "seed": [0, 1], "step": [100, 100],
+                          "spread": [0.5, 0.7]})
+    fig = column_figure(train, "spread", Style(palette(["sac"]), "ci", "task", OURS))
+    (line,) = [line for line in fig.axes[0].get_lines() if len(line.get_xdata()) == 1]
+    assert line.get_marker() == "o" and line.get_ydata()[0] == pytest.approx(0.6)

@@ -49,7 +49,8 @@ def column_figure(train: pd.DataFrame, column: str, style: Style) -> Figure:
                 continue
             if few_seeds(b, style.band):
                 lone.add(f"{style.label(agent)} on {figure_text(task)}")
-            ax.plot(b["step"], b["mean"], color=style.color(agent), lw=1.8)
+            # A curve of one binned point is a point: without a marker a line of it draws nothing.
+            ax.plot(b["step"], b["mean"], color=style.color(agent), lw=1.8, marker="o" if len(b) == 1 else None)
             ax.fill_between(b["step"], b["lo"], b["hi"], color=style.color(agent), alpha=0.2, lw=0)
         finish_axis(ax, figure_text(task), figure_text(column))
         ax.set_xlabel("environment steps")
