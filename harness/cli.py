@@ -275,8 +275,6 @@ ENV_CODE_HELP = ("the module of a task gym:MODULE:<id> a run names, to import fo
 def user_envs(modules: list[str]) -> None:
     """Let the tasks `gym:<module>:<id>` of the modules the user named with --env-code make their
     environments (`workdir.named`), finding a module in the working directory as `run` does."""
-    from harness import workdir
-
     for module in modules:
         if not module.strip() or ":" in module:
             raise UserError(f"--env-code takes a module, e.g. my_envs; got {module!r}")

@@ -1,5 +1,6 @@
-"""The working directory as a place to import an outside agent's module from, for the modules of the
-agents the user names and no other.
+"""The working directory as a place to import an outside agent's or environment's module from, for
+the modules of the agents and tasks the user names and no other; and which modules those are, so
+that a task a results folder names imports nothing (`named`).
 
 `python -m` would put the folder on `sys.path`, where every import of every package looks: a
 `pytz.py` there would run the moment pandas tries its optional pytz. Here a finder last on
