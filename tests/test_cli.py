@@ -116,14 +116,18 @@ def test_export_copies_done_runs_results_and_final_policies(tiny_run, tmp_path, 
     assert "1 run group to train, 3 runs skipped" in printed and printed.count(": done") == 3
 
 
-def test_export_partial_also_copies_stopped_runs_marked_so_without_a_policy(tiny_run, tmp_path, monkeypatch, capsys):
-    out, _ = tiny_run
+def stopped_copy(tiny_run, tmp_path, step: int):
+    """A copy of the tiny run's suite folder whose sac seed 1 reads as stopped at `step`: the folder,
+    that run, and where to export it."""
     suite_dir = tmp_path / "smoke"
-    shutil.copytree(out / "smoke", suite_dir)
+    shutil.copytree(tiny_run[0] / "smoke", suite_dir)
     stopped = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
-    runstate.stop(stopped, 200, None)
-    dest = tmp_path / "committed"
+    runstate.stop(stopped, step, None)
+    return suite_dir, stopped, tmp_path / "committed"
 
+
+def test_export_partial_also_copies_stopped_runs_marked_so_without_a_policy(tiny_run, tmp_path, monkeypatch, capsys):
+    suite_dir, stopped, dest = stopped_copy(tiny_run, tmp_path, 200)
     assert cli_main(monkeypatch, "export", str(suite_dir), str(dest), "--partial") == 0
     printed = " ".join(capsys.readouterr().out.split())
     assert "copied 3 done runs and 1 partial (stopped part-way)" in printed and "with 3 final policies" in printed
@@ -134,12 +138,7 @@ def test_export_partial_also_copies_stopped_runs_marked_so_without_a_policy(tiny
 
 
 def test_export_keeps_a_further_copy_of_a_run_over_its_restart_from_step_0(tiny_run, tmp_path, monkeypatch, capsys):
-    out, _ = tiny_run
-    suite_dir = tmp_path / "smoke"
-    shutil.copytree(out / "smoke", suite_dir)
-    run = store.run_dir(tmp_path, "smoke", "sac", "cartpole-swingup", 1)
-    runstate.stop(run, 400, None)
-    dest = tmp_path / "committed"
+    suite_dir, run, dest = stopped_copy(tiny_run, tmp_path, 400)
     assert cli_main(monkeypatch, "export", str(suite_dir), str(dest), "--partial") == 0
     copy = dest / run.relative_to(suite_dir)
     committed = pd.read_parquet(copy / "evals.parquet")
