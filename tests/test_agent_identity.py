@@ -33,15 +33,21 @@ def run_args(agents: str, out) -> list[str]:
             *sets, "--workers", "1", "--out", str(out)]
 
 
+def installed(folder, monkeypatch, package: str, version: str, registered: str) -> None:
+    """An installed package's metadata in `folder`, on sys.path, that registers `registered`
+    (entry point lines) in the harness's group."""
+    dist = folder / f"{package.replace('-', '_')}-{version}.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {package}\nVersion: {version}\n")
+    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINTS}]\n{registered}\n")
+    monkeypatch.syspath_prepend(str(folder))
+
+
 def install(folder, monkeypatch) -> None:
     """The agent's module and an installed package's metadata that registers it, in `folder`: the
     working directory and on sys.path, the module imported afresh."""
     (folder / "redq_sac.py").write_text(AGENT)
-    dist = folder / "redq_pkg-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: redq-pkg\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINTS}]\n{REGISTERED} = {CLASS}\n")
-    monkeypatch.syspath_prepend(str(folder))
+    installed(folder, monkeypatch, "redq-pkg", "0.1", f"{REGISTERED} = {CLASS}")
     monkeypatch.chdir(folder)
     monkeypatch.delitem(sys.modules, "redq_sac", raising=False)
 
@@ -206,11 +212,7 @@ def reexporting(folder, monkeypatch, registered: str = "") -> None:
         (folder / path).parent.mkdir(exist_ok=True)
         (folder / path).write_text(source)
     if registered:
-        dist = folder / "reexp_pkg-0.2.dist-info"
-        dist.mkdir()
-        (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: reexp-pkg\nVersion: 0.2\n")
-        (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINTS}]\n{registered}\n")
-        monkeypatch.syspath_prepend(str(folder))
+        installed(folder, monkeypatch, "reexp-pkg", "0.2", registered)
     monkeypatch.chdir(folder)
     for name in [m for m in sys.modules if m.startswith(("reexp_pkg", "other_agent"))]:
         monkeypatch.delitem(sys.modules, name)
