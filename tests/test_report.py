@@ -115,8 +115,10 @@ def test_final_table_matches_hand_computed_values(made):
     assert cell(perf, "100k", "td3", "reacher-easy")["n_seeds"] == 3
     assert cell(perf, "100k", "td3", "reacher-easy")["mean"] == pytest.approx(50 + 100 + 10 + 0.5)
     assert cell(perf, "final", "td3", "cartpole-swingup")["n_seeds"] == 3  # seed 3 is pending
+    assert cell(perf, "200k", "sac", "cartpole-swingup")["mean"] == pytest.approx(300 + 200 + 32.5 + 0.5)  # mean offset 32.5
+    assert cell(perf, "200k", "td3", "reacher-easy")["n_seeds"] == 3
     # Nothing reached 1M, and the 500k rows are exactly the final ones: one table for both.
-    assert set(perf["budget"]) == {"final", "100k"}
+    assert set(perf["budget"]) == {"final", "100k", "200k"}
 
 
 def test_the_report_says_how_many_seeds_each_pair_needs(made):
@@ -151,6 +153,9 @@ def test_published_numbers_sit_beside_ours_at_the_same_step(made):
             in published)
     assert "pytorch_sac: 828.9 (n=1) ⚠ protocol: 10 episodes" in published  # 1 seed: no z
     assert "SpinningUp (LQNew)" in cell(perf, "100k", "td3", "cartpole-swingup")["published"]
+    at_200k = [500.5, 510.5, 520.5, 600.5]  # 300 + 200 + offset + 0.5
+    z = (statistics.mean(at_200k) - 842.0) / np.sqrt(statistics.variance(at_200k) / 4 + 3.4**2 / 3)
+    assert f"TD-MPC2 repo: 842.0 ± 3.4 (n=3), z {z:+.1f}" in cell(perf, "200k", "sac", "cartpole-swingup")["published"]
     assert cell(perf, "final", "sac", "reacher-easy")["published"] == ""  # no reference for reacher-easy
 
 
@@ -362,10 +367,10 @@ def test_protocol_differences_name_what_a_published_row_measured_otherwise():
 
 
 def test_each_performance_table_says_how_many_comparisons_it_makes(made):
-    # At 100k and at the final 500k alike: sac/cartpole-swingup has a z against TD-MPC2, SimBa and SimbaV2
+    # At 100k, 200k and the final 500k alike: sac/cartpole-swingup has a z against TD-MPC2, SimBa and SimbaV2
     # (pytorch_sac has one seed), td3/cartpole-swingup against SpinningUp; all four measured otherwise.
     text = made[1].read_text()
-    assert text.count("This table makes 4 comparisons with a z, 4 of them across protocols (⚠).") == 2
+    assert text.count("This table makes 4 comparisons with a z, 4 of them across protocols (⚠).") == 3
     assert f"about {4 / 20:.1f} of them would still reach |z| ≥ 2 by chance alone" in text
 
 

@@ -14,7 +14,7 @@ import pandas as pd
 
 from harness.report.normalisation import Normalisation
 
-BUDGETS = {"100k": 100_000, "500k": 500_000, "1M": 1_000_000}
+BUDGETS = {"100k": 100_000, "200k": 200_000, "500k": 500_000, "1M": 1_000_000}
 RUN_KEYS = ["agent", "task", "seed"]
 CELL_KEYS = ["agent", "task"]
 SCORED = ("return", "discounted_return", "q_initial")  # what evals.parquet measures per episode
