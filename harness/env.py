@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness import workdir
+from harness.errors import UserError
 
 GYM_PREFIX = "gym:"
 
@@ -133,12 +134,23 @@ def backend(task: str) -> type[Env]:
     return DmcEnv
 
 
+def gym_name(task: str) -> tuple[str, str]:
+    """(module, id) of a task `gym:<module>:<id>`, ('', id) of `gym:<id>`; any other spelling (an
+    empty module or id, a ':' more) is a UserError that says so, before anything is imported or made:
+    `gymnasium.make` would take an empty module for one to import."""
+    parts = task.removeprefix(GYM_PREFIX).split(":")
+    if len(parts) > 2 or not all(parts):
+        raise UserError(f"task {task!r} is misspelled: a Gymnasium task is gym:ID or gym:MODULE:ID, "
+                        "e.g. gym:HalfCheetah-v5 or gym:my_envs:Cliff-v0")
+    return ("", parts[0]) if len(parts) == 1 else (parts[0], parts[1])
+
+
 def check_task(task: str) -> str:
     """`task`, which the user names (`--tasks`, a suite file, `--task`), where its backend knows it
     (`dmc` by its list of tasks, `gymenv` by Gymnasium's registry), else a UserError that says what
     is wrong. A module the task names (`gym:<module>:<id>`) may then be imported, and found in the
     working directory (`harness.workdir`); a task read from a results folder goes to `make` unnamed."""
-    if task.startswith(GYM_PREFIX) and (module := task.removeprefix(GYM_PREFIX).rpartition(":")[0]):
+    if task.startswith(GYM_PREFIX) and (module := gym_name(task)[0]):
         workdir.name(module)
     backend(task).check(task)
     return task

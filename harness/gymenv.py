@@ -16,7 +16,7 @@ from functools import cache
 import numpy as np
 
 from harness import gl, seeding, workdir
-from harness.env import GYM_PREFIX, Env
+from harness.env import GYM_PREFIX, Env, gym_name
 from harness.errors import UserError, unknown
 
 
@@ -35,12 +35,12 @@ def env_id(task: str) -> str:
     'gym:module:Name-v0' imports `module` first, as `gymnasium.make` does, for an environment that
     module registers. An id with a namespace (`ns/Name-v0`) is refused: the task names a results folder.
     """
+    module, registered = gym_name(task)
     gym = gymnasium()
     name = task.removeprefix(GYM_PREFIX)
     if "/" in name:
         raise UserError(f"task {task!r}: a Gymnasium id with a namespace cannot name a results folder; register "
                         "the environment under an id without '/'")
-    module, _, registered = name.rpartition(":")
     if module:
         if not workdir.named(module):
             raise UserError(f"task {task!r} names the module {module}, which the harness imports only for a task you "

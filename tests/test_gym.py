@@ -224,6 +224,17 @@ def test_bad_environments_are_one_line(capsys, monkeypatch, tmp_path):
         assert code == 2 and err.startswith("harness: error:") and said in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_misspelled_gym_task_is_said_as_one_before_anything_is_made(capsys, monkeypatch, tmp_path):
+    """An empty module or id, or a ':' more, is a spelling mistake: gymnasium.make would import an empty module."""
+    monkeypatch.setattr(gym, "make", lambda *args, **kwargs: pytest.fail("made"))
+    for task in ("gym::Hopper-v5", "gym:", "gym:my_envs:", "gym:my_envs:Cliff-v0:Hopper-v5"):
+        code = cli_main(monkeypatch, "run", "--suite", "smoke", "--tasks", task, "--dry-run", "--out", str(tmp_path))
+        err = capsys.readouterr().err
+        assert code == 2 and len(err.strip().splitlines()) == 1
+        assert err.startswith(f"harness: error: task {task!r} is misspelled: a Gymnasium task is gym:ID or "
+                              "gym:MODULE:ID")
+
+
 @pytest.fixture(scope="module")
 def cliff(tmp_path_factory):
     """docs/environments.md's example: sac on the user's Cliff-v0 by `harness run`, in its module's folder."""
