@@ -51,7 +51,12 @@ def env_id(task: str) -> str:
         except Exception as e:
             raise UserError(f"task {task!r}: cannot import {module}: {type(e).__name__}: {e}".splitlines()[0]) from None
     if registered not in gym.registry:
-        raise unknown("Gymnasium environment", registered, sorted(gym.registry))
+        # Whether an environment's actions are continuous shows only once it is made (LunarLander-v3 and
+        # LunarLanderContinuous-v3 are one class), and making each would need every extra: the list is
+        # what is registered, said to be so, less the ids with a namespace, refused above.
+        message = unknown("Gymnasium environment", registered, sorted(i for i in gym.registry if "/" not in i),
+                          listed="registered")
+        raise UserError(f"{message}; the harness takes only those with continuous (Box) actions")
     return name
 
 

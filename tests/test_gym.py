@@ -235,6 +235,17 @@ def test_a_misspelled_gym_task_is_said_as_one_before_anything_is_made(capsys, mo
                               "gym:MODULE:ID")
 
 
+def test_an_unknown_gym_id_lists_what_is_registered_and_says_only_continuous_actions_are_taken(monkeypatch):
+    """Which registered environments act continuously shows only once each is made: the list is not
+    called valid, and holds no id with a namespace, which the harness refuses."""
+    monkeypatch.setitem(gym.registry, "harnesstest/Lengths-v0", gym.spec("HarnessTestLengths-v0"))
+    with pytest.raises(UserError) as refused:
+        envs.check_task("gym:harnesstest-Lengths-v0")
+    said = str(refused.value)
+    assert "; did you mean " in said and " registered: " in said and "valid" not in said
+    assert "harnesstest/" not in said and said.endswith("; the harness takes only those with continuous (Box) actions")
+
+
 @pytest.fixture(scope="module")
 def cliff(tmp_path_factory):
     """docs/environments.md's example: sac on the user's Cliff-v0 by `harness run`, in its module's folder."""
