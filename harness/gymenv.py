@@ -56,7 +56,7 @@ def env_id(task: str) -> str:
         # what is registered, said to be so, less the ids with a namespace, refused above.
         message = unknown("Gymnasium environment", registered, sorted(i for i in gym.registry if "/" not in i),
                           listed="registered")
-        raise UserError(f"{message}; the harness takes only those with continuous (Box) actions")
+        raise UserError(f"task {task!r}: {message}; the harness takes only those with continuous (Box) actions")
     return name
 
 

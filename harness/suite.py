@@ -117,14 +117,17 @@ def available() -> list[str]:
 
 def _names(kind: str, names: object, valid: list[str] | None, where: str) -> list[str]:
     """`names` where it is a list of names, each once and in `valid` (tasks, None: each one
-    `env.check_task` knows)."""
+    `env.check_task` knows); an error names `where`, the file and table the names are read from."""
     if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
         raise UserError(f"{where}: {kind}s must be a non-empty list of names")
     for n in names:
         if valid is None:
-            check_task(n)
+            try:
+                check_task(n)
+            except UserError as e:
+                raise UserError(f"{where}: {e}") from None
         elif n not in valid:
-            raise unknown(kind, n, valid)
+            raise unknown(f"{kind} in {where}:", n, valid)
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise UserError(f"{where}: {kind}s names {', '.join(twice)} more than once")

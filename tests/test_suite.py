@@ -37,6 +37,19 @@ def test_a_gymnasium_task_a_suite_names_is_checked_as_it_loads(tmp_path):
         suite.load(write(tmp_path, 'agents = ["sac"]\ntasks = ["gym:Hopper-v9"]\n'))
 
 
+@pytest.mark.parametrize("text, said", [
+    ('agents = ["sac"]\ntasks = ["gym:Hoper-v5"]\n', "s.toml: task 'gym:Hoper-v5': unknown Gymnasium environment"),
+    ('agents = ["sac"]\ntasks = ["gym::Hopper-v5"]\n', "s.toml: task 'gym::Hopper-v5' is misspelled"),
+    ('agents = ["sac"]\ntasks = ["walker-rn"]\n', "s.toml: unknown task 'walker-rn'"),
+    (BASE + "[task.walker-rn]\nsteps = 1\n", "s.toml [task]: unknown task 'walker-rn'"),
+    ('agents = ["sca"]\ntasks = ["walker-run"]\n', "unknown agent in s.toml: 'sca'"),
+])
+def test_a_misspelled_entry_of_a_suite_file_names_the_file_and_the_entry(tmp_path, text, said):
+    with pytest.raises(UserError) as e:
+        suite.load(write(tmp_path, text))
+    assert str(e.value).startswith(said)
+
+
 def test_layers_apply_in_order(tmp_path):
     s = suite.load(write(tmp_path, BASE + """
 [settings]
