@@ -236,7 +236,11 @@ def list_(
             console.print(f"    {variant}: {v.base} with {settings}", soft_wrap=True)
     console.print("[bold]agents[/bold]")
     for name in registry.names():
-        spec = registry.lookup(name)
+        try:
+            spec = registry.lookup(name)
+        except UserError as e:  # an installed package's entry point: an overview still shows every other agent
+            console.print(f"  {name:10} refused: {e}", markup=False, soft_wrap=True)
+            continue
         console.print(f"  {name:10} {spec.description}")
         console.print("             " + " ".join(f"{k}={show(p.default)}" for k, p in spec.params.items()),
                       soft_wrap=True)

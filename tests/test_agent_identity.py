@@ -272,6 +272,19 @@ def test_an_entry_point_named_as_another_classs_module_class_is_refused(register
     assert not (tmp_path / "results").exists()
 
 
+def test_list_shows_a_refused_entry_point_in_one_line_beside_every_other_agent(tmp_path, monkeypatch, capsys):
+    """`list` is an overview: one installed entry point refused still lists the others, and exits 0."""
+    reexporting(tmp_path, monkeypatch, "other_agent.Other = reexp_pkg:Scaled\nscaled-pkg = reexp_pkg:Scaled")
+    assert cli_main(monkeypatch, "list") == 0
+    out = capsys.readouterr().out
+    refused = [line for line in out.splitlines() if "other_agent.Other" in line]
+    assert len(refused) == 1 and refused[0].startswith("  other_agent.Other refused: agent 'other_agent.Other': ")
+    assert refused[0].endswith("whose results would go under the same name; register it under a name that is no "
+                               "module.Class, e.g. with a '-'; see docs/agents.md")
+    for name, description in (("sac", "SAC, temperature learned"), ("ddpg", "DDPG"), ("scaled-pkg", "SAC as a")):
+        assert re.search(rf"^  {name}\s+{description}", out, re.MULTILINE)
+
+
 def test_the_class_an_entry_point_is_named_after_keeps_its_own_name(tmp_path, monkeypatch, capsys):
     reexporting(tmp_path, monkeypatch, f"{OWN} = other_agent:Other")
     assert cli_main(monkeypatch, *run_args("reexp_pkg:Scaled", tmp_path / "results"), "--dry-run") == 0
