@@ -610,12 +610,33 @@ def test_a_curve_fewer_than_3_seeds_reached_is_named_and_drawn_seed_by_seed():
         assert ("(sac on cartpole-swingup)" in fig._suptitle.get_text()) == said
 
 
+def test_the_aggregates_say_the_seeds_a_task_the_report_pools(made):
+    """sac pools 4 seeds a task, td3 3 (a seed partial, a seed pending): the (n − 1)/n the intervals keep
+    is said at those, the coverage simulated at 5 tasks × 5 seeds as measured."""
+    text = " ".join((made[0] / "report.md").read_text().split())
+    assert ("With 3–4 seeds a task they cover less often than 95%: resampling n seeds scales a task's variance by "
+            "(n − 1)/n, (3 − 1)/3 to (4 − 1)/4 here, and takes no account of the spread being estimated from n; at 5 "
+            "tasks × 5 seeds the mean's interval covered about 0.89 and the median's 0.86 in simulation") in text
+    assert "5 seeds a task" not in text and "(5 − 1)/5" not in text
+    norm = dmc_norm(pd.DataFrame({"task": ["t"]}))
+    for seeds, said in (([2, 2], "With 2 seeds a task they cover less often than 95%: resampling 2 seeds scales each "
+                                 "task's variance by (2 − 1)/2 and takes no account of the spread being estimated "
+                                 "from 2; at 5 tasks × 5 seeds"),
+                        ([5], "With 5 seeds a task they cover less often than 95%: resampling 5 seeds scales each "
+                              "task's variance by (5 − 1)/5 and takes no account of the spread being estimated from 5; "
+                              "at 5 tasks × 5 seeds the mean's interval covered about 0.89"),
+                        ([], "seeds resampled within each task). Optimality gap:")):
+        text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), pd.DataFrame(), 200, norm, {"t"}, seeds))
+        assert said in text
+
+
 def test_the_improvement_caption_counts_the_comparisons_the_table_makes():
     # sac-td3 at both budgets, sac-ddpg only at the final one: three comparisons, not 2 pairs × 2 budgets.
     poi = pd.DataFrame([{"budget": b, "agent": "sac", "other": o, "probability": 0.6, "ci_low": 0.4,
                          "ci_high": 0.8, "n_tasks": 2} for b, o in (("final", "td3"), ("100k", "td3"),
                                                                      ("final", "ddpg"))])
-    text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200, dmc_norm(pd.DataFrame({"task": ["t"]})), {"t"}))
+    text = "\n".join(aggregates.lines(pd.DataFrame(columns=["budget"]), poi, 200, dmc_norm(pd.DataFrame({"task": ["t"]})), {"t"},
+                                     [5]))
     assert "The table makes 3 comparisons (2 pairs, 2 budgets; a pair appears at a budget only where both" in text
 
 

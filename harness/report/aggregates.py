@@ -2,6 +2,7 @@
 that one agent's run beats another's: the aggregates on each task's normalised score
 (`normalisation`), the probability within each task on returns."""
 
+import numpy as np
 import pandas as pd
 
 from harness import stats
@@ -18,26 +19,51 @@ POI_INTERVAL = ("a score interval (Newcombe 2006, method 5) rather than a bootst
                 "other's). With 5 runs a side all above the other's, it reads about [0.64, 1] on one task.")
 
 
-def aggregate_table(scores: pd.DataFrame, norm: Normalisation, seed: int, reps: int) -> pd.DataFrame:
-    """IQM, mean, median, optimality gap over tasks with stratified bootstrap 95% CIs, per budget and agent.
+def pooled_runs(scores: pd.DataFrame, norm: Normalisation) -> list[tuple[str, str, list[np.ndarray]]]:
+    """(budget, agent, each task's run scores in the order of the tasks' names) of every aggregate.
 
     An agent is aggregated at a budget only if every task it has data on reached that budget, so
     that a budget's numbers never silently average over fewer tasks than 'final'. Tasks without
     anchors (`norm.left_out`) are in none."""
     scores = scores[scores["task"].isin(list(norm.anchors))]
     all_tasks = {a: set(scores.loc[scores["agent"] == a, "task"]) for a in scores["agent"].unique()}
-    rows = []
+    out = []
     for label, vals in snapshots(scores).items():
         for agent in ordered(vals["agent"].unique()):
             per_task = task_scores(vals, agent, norm)
-            if set(per_task) != all_tasks[agent]:
-                continue
-            arrays = [per_task[t] for t in sorted(per_task)]
-            for metric, fn in stats.AGGREGATES.items():
-                point, lo, hi = stats.stratified_ci(arrays, fn, rng_for(seed, f"agg/{label}/{agent}/{metric}"), reps)
-                rows.append({"budget": label, "agent": agent, "metric": metric, "value": point, "ci_low": lo,
-                             "ci_high": hi, "n_tasks": len(arrays), "n_runs": sum(len(a) for a in arrays)})
+            if set(per_task) == all_tasks[agent]:
+                out.append((label, agent, [per_task[t] for t in sorted(per_task)]))
+    return out
+
+
+def aggregate_table(scores: pd.DataFrame, norm: Normalisation, seed: int, reps: int) -> pd.DataFrame:
+    """IQM, mean, median, optimality gap over tasks with stratified bootstrap 95% CIs, per budget and
+    agent, of the runs `pooled_runs` gives."""
+    rows = []
+    for label, agent, arrays in pooled_runs(scores, norm):
+        for metric, fn in stats.AGGREGATES.items():
+            point, lo, hi = stats.stratified_ci(arrays, fn, rng_for(seed, f"agg/{label}/{agent}/{metric}"), reps)
+            rows.append({"budget": label, "agent": agent, "metric": metric, "value": point, "ci_low": lo,
+                         "ci_high": hi, "n_tasks": len(arrays), "n_runs": sum(len(a) for a in arrays)})
     return pd.DataFrame(rows, columns=["budget", "agent", "metric", "value", "ci_low", "ci_high", "n_tasks", "n_runs"])
+
+
+SIMULATED = ("at 5 tasks × 5 seeds the mean's interval covered about 0.89 and the median's 0.86 in simulation "
+             "(`tests/test_stats.py`).")
+
+
+def coverage_text(seeds: list[int]) -> str:
+    """Why the aggregates' intervals cover less often than 95%, at the report's own seeds a task
+    (`seeds`: the runs each task of an agent at a budget pools), as a resample keeps (n − 1)/n of a
+    task's variance at n seeds; the coverage measured in simulation is at 5 tasks × 5 seeds."""
+    few, most = min(seeds), max(seeds)
+    if few == most:
+        return (f"With {few} seeds a task they cover less often than 95%: resampling {few} seeds scales each task's "
+                f"variance by ({few} − 1)/{few} and takes no account of the spread being estimated from {few}; "
+                f"{SIMULATED}")
+    return (f"With {few}–{most} seeds a task they cover less often than 95%: resampling n seeds scales a task's "
+            f"variance by (n − 1)/n, ({few} − 1)/{few} to ({most} − 1)/{most} here, and takes no account of the "
+            f"spread being estimated from n; {SIMULATED}")
 
 
 def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.DataFrame:
@@ -62,18 +88,18 @@ def improvement_table(scores: pd.DataFrame, pairs: list[tuple[str, str]]) -> pd.
 
 
 def lines(agg: pd.DataFrame, poi: pd.DataFrame, reps: int, norm: Normalisation, tasks: set[str],
-          pooled: str = "") -> list[str]:
+          seeds: list[int], pooled: str = "") -> list[str]:
     """The section's markdown: which score the aggregates take, one table of aggregates per budget,
-    then the probabilities of improvement; `pooled` says which tasks the aggregates pool where not
-    every task of every agent (`pooling`)."""
+    then the probabilities of improvement; `seeds` are the runs each task of an agent at a budget
+    pools (`pooled_runs`), none where nothing is aggregated, and `pooled` says which tasks the
+    aggregates pool where not every task of every agent (`pooling`)."""
     score = md_text(norm.label(tasks))
+    coverage = f"{coverage_text(seeds)} " if seeds else ""
     out = ["## Aggregates across tasks", "", md_text(norm.text()), "",
            f"On that score ({score}), by rliable's definitions: the mean and the median across tasks are of the per-task "
            "mean scores, IQM and the optimality gap pool every run of every task. 95% percentile CIs from a "
-           f"stratified bootstrap ({reps:,} resamples, seeds resampled within each task). With 5 seeds a task "
-           "they cover less often than 95%: resampling 5 seeds scales each task's variance by (5 − 1)/5 and "
-           "takes no account of the spread being estimated from 5; at 5 tasks × 5 seeds the mean's interval "
-           "covered about 0.89 and the median's 0.86 in simulation (`tests/test_stats.py`). Optimality gap: "
+           f"stratified bootstrap ({reps:,} resamples, seeds resampled within each task). "
+           f"{coverage}Optimality gap: "
            "mean of max(0, 1 − score), lower is better. A budget row appears only where every task of that "
            "agent reached the budget.", ""]
     if pooled:
@@ -111,6 +137,7 @@ def section(ctx: Context) -> list[str]:
         return []
     pooled = shared_tasks(ctx.final[ctx.final["task"].isin(list(ctx.norm.anchors))])
     agg = aggregate_table(pooled.scores, ctx.norm, ctx.seed, ctx.reps)
+    seeds = [len(runs) for _, _, arrays in pooled_runs(pooled.scores, ctx.norm) for runs in arrays]
     poi = improvement_table(ctx.final, ctx.pairs)
     ctx.tables |= {"aggregates": agg, "probability_of_improvement": poi}
-    return lines(agg, poi, ctx.reps, ctx.norm, set(pooled.scores["task"]), pooled.note)
+    return lines(agg, poi, ctx.reps, ctx.norm, set(pooled.scores["task"]), seeds, pooled.note)
