@@ -313,17 +313,19 @@ def first_train_difference(committed: pd.DataFrame, retrained: pd.DataFrame) -> 
 @contextmanager
 def workspace() -> Iterator[Path]:
     """A temporary folder for the commits' trees and the re-trained runs, removed afterwards, also
-    after Ctrl-C or SIGTERM (which is turned into Ctrl-C's KeyboardInterrupt meanwhile)."""
+    after Ctrl-C or SIGTERM. Both are turned into KeyboardInterrupt meanwhile, SIGINT too because a
+    shell starts a background job (`harness verify ... &`) with SIGINT ignored, as `harness run` takes it."""
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     root = Path(tempfile.mkdtemp(prefix="harness-verify-"))
     try:
         yield root
     finally:
         shutil.rmtree(root, ignore_errors=True)
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def extract(repo: Path, commit: str, dest: Path) -> Path:

@@ -273,10 +273,13 @@ def processes() -> list[tuple[int, int, int]]:
 
 
 def test_ctrl_c_kills_the_training_and_removes_its_temporary_folders(committed, tmp_path):
+    # Started as a shell starts a background job, SIGINT ignored: verify takes it all the same, as in a
+    # terminal's foreground (the same handler), and as `harness run` does.
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     verifying = subprocess.Popen(harness_cmd("verify", str(committed)), env={**os.environ, "TMPDIR": str(scratch)},
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline, group = time.monotonic() + 120, []
     while len(group) < 2:  # the training's process group: its `harness run` and that one's worker
         assert time.monotonic() < deadline and verifying.poll() is None
