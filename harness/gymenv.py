@@ -57,6 +57,10 @@ def env_id(task: str) -> str:
         message = unknown("Gymnasium environment", registered, sorted(i for i in gym.registry if "/" not in i),
                           listed="registered")
         raise UserError(f"task {task!r}: {message}; the harness takes only those with continuous (Box) actions")
+    if module and str(gym.registry[registered].entry_point).startswith("gymnasium."):
+        # Any module makes the same environment here (gym:os:Hopper-v5): one environment, one name, one folder.
+        raise UserError(f"task {task!r}: {registered} is one of Gymnasium's own environments, which need no module: "
+                        f"name it gym:{registered}")
     return name
 
 

@@ -235,6 +235,16 @@ def test_a_misspelled_gym_task_is_said_as_one_before_anything_is_made(capsys, mo
                               "gym:MODULE:ID")
 
 
+def test_one_of_gymnasiums_own_environments_has_one_name_without_a_module(capsys, monkeypatch, tmp_path):
+    """gym:os:Hopper-v5 would make Hopper-v5 (any module imports, then the id is made) under a folder of
+    its own, beside gym:Hopper-v5's."""
+    for task in ("gym:os:Hopper-v5", "gym:gymnasium:Hopper-v5"):
+        code = cli_main(monkeypatch, "run", "--suite", "smoke", "--tasks", task, "--dry-run", "--out", str(tmp_path))
+        err = capsys.readouterr().err
+        assert code == 2 and err == (f"harness: error: task {task!r}: Hopper-v5 is one of Gymnasium's own "
+                                     "environments, which need no module: name it gym:Hopper-v5\n")
+
+
 def test_an_unknown_gym_id_lists_what_is_registered_and_says_only_continuous_actions_are_taken(monkeypatch):
     """Which registered environments act continuously shows only once each is made: the list is not
     called valid, and holds no id with a namespace, which the harness refuses."""
