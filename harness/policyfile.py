@@ -14,6 +14,7 @@ another run, seed or configuration, or one damaged or edited, is refused in one 
 """
 
 import hashlib
+import json
 from pathlib import Path
 
 import torch
@@ -50,7 +51,22 @@ def write(path: Path, actor: dict[str, torch.Tensor], meta: dict, step: int, obs
     """The actor's weights of the run `meta` (its config.json) at `step`, as a policy file at `path`."""
     tensors = {name: t.detach().cpu().contiguous().clone() for name, t in actor.items()}
     blob = save(tensors, metadata={**expected(meta, step, obs_dim, act_dim), "sha256": digest(tensors)})
-    atomic_write(path, lambda tmp: Path(tmp).write_bytes(blob))
+    atomic_write(path, lambda tmp: Path(tmp).write_bytes(sorted_metadata(blob)))
+
+
+def sorted_metadata(blob: bytes) -> bytes:
+    """`blob` with its metadata's keys in sorted order, so one policy is always one file's bytes.
+
+    safetensors writes the metadata from a hash map, in another order each call (safetensors issue
+    #584), so every re-export would rewrite a committed policy file with other bytes. The header is
+    an 8-byte little-endian length and JSON, padded with spaces to a multiple of 8 as safetensors
+    pads it; the tensors' offsets count from the header's end, so they stay as they are."""
+    size = int.from_bytes(blob[:8], "little")
+    header = json.loads(blob[8:8 + size])
+    header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode()
+    text += b" " * (-len(text) % 8)
+    return len(text).to_bytes(8, "little") + text + blob[8 + size:]
 
 
 def read(path: Path, meta: dict, step: int, obs_dim: int, act_dim: int, fresh: dict) -> dict:

@@ -4,6 +4,7 @@ them from the exported folder alone; evaluate replays the run's final evaluation
 
 import hashlib
 import io
+import json
 import os
 import pickle
 import shutil
@@ -108,6 +109,28 @@ def test_exporting_again_keeps_the_final_policy_only(exported, tmp_path, monkeyp
     shutil.copyfile(store.policy_path(run_of(dest, "td3", 0), FINAL, ".safetensors"), stale)
     assert cli_main(monkeypatch, "export", str(results), str(again)) == 0
     assert not stale.exists() and store.policy_steps(run_of(again, "td3", 0)) == [FINAL]
+
+
+def test_exporting_again_writes_each_policy_file_with_the_same_bytes(exported, tmp_path, monkeypatch):
+    """safetensors orders the metadata at random on each save: a re-export must not churn committed files."""
+    results, dest = exported
+    for n in range(3):
+        assert cli_main(monkeypatch, "export", str(results), str(tmp_path / str(n))) == 0
+        for agent, seed in RUNS:
+            path = store.policy_path(run_of(tmp_path / str(n), agent, seed), FINAL, ".safetensors")
+            assert path.read_bytes() == store.policy_path(run_of(dest, agent, seed), FINAL, ".safetensors").read_bytes()
+
+
+def test_sorting_the_metadata_keeps_what_safetensors_reads(tmp_path):
+    tensors = {"w": torch.randn(3, 2), "b": torch.arange(5, dtype=torch.float64), "n": torch.ones(1, dtype=torch.int8)}
+    metadata = {key: f"é{key}" * 3 for key in "qwertyuiop"}
+    blob = policyfile.sorted_metadata(save(tensors, metadata=metadata))
+    size = int.from_bytes(blob[:8], "little")
+    assert size % 8 == 0 and list(json.loads(blob[8:8 + size])["__metadata__"]) == sorted(metadata)
+    (tmp_path / "p.safetensors").write_bytes(blob)
+    with safe_open(tmp_path / "p.safetensors", framework="pt") as f:
+        assert f.metadata() == metadata and set(f.keys()) == set(tensors)
+        assert all(torch.equal(f.get_tensor(name), t) for name, t in tensors.items())
 
 
 def test_evaluate_replays_each_runs_final_evaluation_exactly_from_the_export(exported, tmp_path, monkeypatch,
