@@ -6,13 +6,15 @@ other code are another configuration, which `run` refuses to mix with them.
      "package": {"name": "my-sac-pkg", "version": "0.1"}}   (a class an entry point registers)
 
 `sources` hashes the file of every module the class is made of (`modules`). The harness's own
-code is the git commit config.json records beside it; torch's and the other libraries' are their
-versions.
+code is the git commit config.json records beside it; torch's and the other installed libraries'
+are their versions. A module no installed distribution holds (a helper file beside the agent's)
+has no version, so only its source can say which code it was.
 """
 
 import ast
 import hashlib
 import importlib.util
+import importlib.metadata
 import inspect
 import sys
 from pathlib import Path
@@ -21,8 +23,8 @@ from agents import AGENTS
 from harness import registry
 from harness.untrusted import shown
 
-# Code a version stands for, never hashed: Python's own modules, and torch's.
-NOT_HASHED = frozenset(sys.stdlib_module_names) | {"builtins", "torch"}
+# Code a version or commit stands for, never hashed: Python's own modules, torch's, the harness's.
+NOT_HASHED = frozenset(sys.stdlib_module_names) | {"builtins", "__main__", "torch", "harness"}
 
 
 def top(module: str) -> str:
@@ -35,7 +37,9 @@ def modules(cls: type) -> list[str]:
     import SCALE` and an import inside a function count) or takes a module, class or function from,
     and so on (agents.sac's agents.nets and agents.params); and the packages that hold them, whose
     `__init__` runs first, without what those import. Never `NOT_HASHED`'s. A module of another
-    package that the code imports without subclassing from it is that package's version's to say."""
+    installed package that the code imports without subclassing from it is that package's version's
+    to say; one of no installed package, or of the importing module's own distribution, is followed."""
+    distributions = importlib.metadata.packages_distributions()
     found: list[str] = []
     todo = [c.__module__ for c in cls.__mro__]
     while todo:
@@ -48,7 +52,9 @@ def modules(cls: type) -> list[str]:
         for value in vars(module).values() if module is not None else ():
             used.add(value.__name__ if inspect.ismodule(value) else (
                 value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None))
-        todo += [u for u in used if isinstance(u, str) and top(u) == top(name)]
+        own = set(distributions.get(top(name), ()))
+        todo += [u for u in used if isinstance(u, str) and (
+            top(u) == top(name) or not distributions.get(top(u)) or own & set(distributions[top(u)]))]
     packages = {".".join(name.split(".")[:i]) for name in found for i in range(1, name.count(".") + 1)}
     return sorted(set(found) | {p for p in packages if path_of(p) is not None})
 

@@ -197,6 +197,49 @@ class Scaled(sac.SAC):
     assert "scaled_pkg.consts changed" in agentcode.difference(code, agentcode.identity("scaled_pkg.impl:Scaled"))
 
 
+def test_the_code_hashed_holds_a_helper_module_beside_the_agent_but_no_installed_librarys(tmp_path, monkeypatch):
+    """A helper file next to the agent's has no version: only its source says which code ran."""
+    from harness import agentcode
+
+    (tmp_path / "cold_helper.py").write_text("SCALE = 0.5\n")
+    (tmp_path / "cold_agent.py").write_text('''import numpy
+import cold_helper
+from agents import sac
+from harness.errors import UserError
+
+
+class Cold(sac.SAC):
+    """SAC with a helper module of its own"""
+
+    PARAMS = sac.PARAMS
+''')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in [m for m in sys.modules if m.startswith("cold_")]:
+        monkeypatch.delitem(sys.modules, name)
+    code = agentcode.identity("cold_agent:Cold")
+    assert set(code["sources"]) == {"cold_agent", "cold_helper", *agentcode.identity("sac")["sources"]}
+    (tmp_path / "cold_helper.py").write_text("SCALE = 2.0\n")
+    assert agentcode.difference(code, agentcode.identity("cold_agent:Cold")).startswith("agent code: cold_helper changed")
+
+
+def test_the_code_hashed_holds_the_modules_of_the_classs_own_distribution_not_anothers(tmp_path, monkeypatch):
+    from harness import agentcode
+
+    for dist, tops in {"mine-0.1": "dist_agent\ndist_helper\n", "theirs-2.0": "dist_lib\n"}.items():
+        (tmp_path / f"{dist}.dist-info").mkdir()
+        (tmp_path / f"{dist}.dist-info" / "METADATA").write_text(
+            f"Metadata-Version: 2.1\nName: {dist.split('-')[0]}\nVersion: {dist.split('-')[1]}\n")
+        (tmp_path / f"{dist}.dist-info" / "top_level.txt").write_text(tops)
+    (tmp_path / "dist_helper.py").write_text("SCALE = 0.5\n")
+    (tmp_path / "dist_lib.py").write_text("SCALE = 0.5\n")
+    (tmp_path / "dist_agent.py").write_text(AGENT.replace("REDQSAC", "Mine") + "\nimport dist_helper\nimport dist_lib\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in [m for m in sys.modules if m.startswith("dist_")]:
+        monkeypatch.delitem(sys.modules, name)
+    assert {"dist_agent", "dist_helper"} <= set(agentcode.identity("dist_agent:Mine")["sources"])
+    assert "dist_lib" not in agentcode.identity("dist_agent:Mine")["sources"]
+
+
 # A package that re-exports its agent, as a package's __init__ often does: `reexp_pkg:Scaled` and
 # `reexp_pkg.impl:Scaled` spell one class.
 REEXPORTED = {"reexp_pkg/__init__.py": "from reexp_pkg.impl import Scaled\n",
