@@ -561,7 +561,7 @@ def check_agent(
 
     torch.set_num_threads(1)  # as a worker of `run` trains
     results = conformance.check(name, task, lambda line: console.print(line, soft_wrap=True))
-    table = Table(title=f"check-agent {name} on {task}")
+    table = Table(title=f"check-agent {registry.reported(name)} on {task}")
     for col in ("property", "result", "first difference, or what was tried"):
         table.add_column(col, overflow="fold")
     for r in results:

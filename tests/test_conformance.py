@@ -70,7 +70,9 @@ def trained(tmp_path, name: str, seeds: list[int], stop: int | None = None):
 def test_an_agent_that_leaves_out_a_part_fails_stop_and_resume_through_the_command_line(broken, monkeypatch,
                                                                                         capsys):
     assert cli_main(monkeypatch, "check-agent", "broken:Forgetful") == 1
-    rows = [" ".join(line.strip("│ ").split()) for line in capsys.readouterr().out.splitlines() if "│" in line]
+    out = capsys.readouterr().out
+    assert "check-agent broken.Forgetful on reacher-easy" in out  # the name its results go under, as typed or not
+    rows = [" ".join(line.strip("│ ").split()) for line in out.splitlines() if "│" in line]
     assert [row.split(" │ ")[:2] for row in rows] == [["shapes", "pass"], ["finite", "pass"],
                                                            ["alone and in a group", "pass"],
                                                            ["stop and resume", "FAIL"]]
