@@ -7,14 +7,14 @@ other code are another configuration, which `run` refuses to mix with them.
 
 `sources` hashes the file of every module the class is made of (`modules`). The harness's own
 code is the git commit config.json records beside it; torch's and the other installed libraries'
-are their versions. A module no installed distribution holds (a helper file beside the agent's)
-has no version, so only its source can say which code it was.
+are their versions. A module imported from outside site-packages (a helper file beside the agent's,
+a package installed in editable mode) has no version that follows its edits, so only its source can
+say which code it was.
 """
 
 import ast
 import hashlib
 import importlib.util
-import importlib.metadata
 import inspect
 import sys
 from pathlib import Path
@@ -23,8 +23,11 @@ from agents import AGENTS
 from harness import registry
 from harness.untrusted import shown
 
-# Code a version or commit stands for, never hashed: Python's own modules, torch's, the harness's.
-NOT_HASHED = frozenset(sys.stdlib_module_names) | {"builtins", "__main__", "torch", "harness"}
+# Code a version stands for, never hashed: Python's own modules, and torch's.
+NOT_HASHED = frozenset(sys.stdlib_module_names) | {"builtins", "__main__", "torch"}
+# The harness's own packages, which the git commit says: an import is never followed into them
+# from another package (the agents' modules a class subclasses are hashed as its bases').
+COMMITTED = frozenset({"agents", "harness"})
 
 
 def top(module: str) -> str:
@@ -38,8 +41,7 @@ def modules(cls: type) -> list[str]:
     and so on (agents.sac's agents.nets and agents.params); and the packages that hold them, whose
     `__init__` runs first, without what those import. Never `NOT_HASHED`'s. A module of another
     installed package that the code imports without subclassing from it is that package's version's
-    to say; one of no installed package, or of the importing module's own distribution, is followed."""
-    distributions = importlib.metadata.packages_distributions()
+    to say; one it imports at import time from outside site-packages is followed (`unversioned`)."""
     found: list[str] = []
     todo = [c.__module__ for c in cls.__mro__]
     while todo:
@@ -48,20 +50,32 @@ def modules(cls: type) -> list[str]:
             continue
         found.append(name)
         module = sys.modules.get(name)
-        used = set(imports(name))
-        for value in vars(module).values() if module is not None else ():
-            used.add(value.__name__ if inspect.ismodule(value) else (
-                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None))
-        own = set(distributions.get(top(name), ()))
-        todo += [u for u in used if isinstance(u, str) and (
-            top(u) == top(name) or not distributions.get(top(u)) or own & set(distributions[top(u)]))]
+        # What runs at import time (the module's own statements, its namespace) may lead out of its
+        # package; an import inside a function only within it, since whether such an import has run
+        # yet would make the hash depend on when it is taken.
+        used = {(u, at_import) for u, at_import in imports(name)}
+        for value in getattr(module, "__dict__", {}).values():
+            used.add((value.__name__ if inspect.ismodule(value) else (
+                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None), True))
+        todo += [u for u, at_import in used
+                 if isinstance(u, str) and (top(u) == top(name) or at_import and unversioned(u))]
     packages = {".".join(name.split(".")[:i]) for name in found for i in range(1, name.count(".") + 1)}
     return sorted(set(found) | {p for p in packages if path_of(p) is not None})
 
 
-def imports(name: str) -> list[str]:
+def unversioned(module: str) -> bool:
+    """Whether `module` is one the code has imported (a guarded import that failed, or one under
+    `if TYPE_CHECKING:`, is not run here) from a file outside every site-packages folder, where
+    pip installs what a version names, and not one of the harness's own (`COMMITTED`)."""
+    path = getattr(sys.modules.get(module), "__file__", None)
+    return (top(module) not in COMMITTED and isinstance(path, str) and Path(path).is_file()
+            and not {"site-packages", "dist-packages"} & set(Path(path).parts))
+
+
+def imports(name: str) -> list[tuple[str, bool]]:
     """The modules the source of module `name` imports, and `package.name` for each name a
-    `from package import name` takes (a submodule, where it is one), relative imports resolved."""
+    `from package import name` takes (a submodule, where it is one), relative imports resolved;
+    each with whether the import runs when the module is imported (not inside a function)."""
     path = path_of(name)
     try:
         tree = ast.parse(Path(path).read_bytes()) if path else None
@@ -69,16 +83,24 @@ def imports(name: str) -> list[str]:
         return []
     package = name if Path(path or "").name == "__init__.py" else name.rpartition(".")[0]
     out = []
-    for node in ast.walk(tree) if tree else ():
+    for node, at_import in statements(tree) if tree else ():
         if isinstance(node, ast.Import):
-            out += [alias.name for alias in node.names]
+            out += [(alias.name, at_import) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
             try:
                 base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
             except (ImportError, ValueError):
                 continue
-            out += [base, *(f"{base}.{alias.name}" for alias in node.names)]
+            out += [(base, at_import), *((f"{base}.{alias.name}", at_import) for alias in node.names)]
     return out
+
+
+def statements(node: ast.AST, at_import: bool = True):
+    """Every node under `node`, with whether it runs at import time: not within a function's body."""
+    for child in ast.iter_child_nodes(node):
+        inner = at_import and not isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+        yield child, inner
+        yield from statements(child, inner)
 
 
 def path_of(module: str) -> str | None:

@@ -222,22 +222,43 @@ class Cold(sac.SAC):
     assert agentcode.difference(code, agentcode.identity("cold_agent:Cold")).startswith("agent code: cold_helper changed")
 
 
-def test_the_code_hashed_holds_the_modules_of_the_classs_own_distribution_not_anothers(tmp_path, monkeypatch):
+def test_the_code_hashed_holds_no_installed_module_nor_one_the_agent_did_not_import(tmp_path, monkeypatch):
+    """An installed library is its version's to say; a guarded import that failed, or one for type
+    checkers only, ran no code of its module, which is not imported to hash it; an import inside a
+    function may or may not have run when the hash is taken."""
     from harness import agentcode
 
-    for dist, tops in {"mine-0.1": "dist_agent\ndist_helper\n", "theirs-2.0": "dist_lib\n"}.items():
-        (tmp_path / f"{dist}.dist-info").mkdir()
-        (tmp_path / f"{dist}.dist-info" / "METADATA").write_text(
-            f"Metadata-Version: 2.1\nName: {dist.split('-')[0]}\nVersion: {dist.split('-')[1]}\n")
-        (tmp_path / f"{dist}.dist-info" / "top_level.txt").write_text(tops)
-    (tmp_path / "dist_helper.py").write_text("SCALE = 0.5\n")
-    (tmp_path / "dist_lib.py").write_text("SCALE = 0.5\n")
-    (tmp_path / "dist_agent.py").write_text(AGENT.replace("REDQSAC", "Mine") + "\nimport dist_helper\nimport dist_lib\n")
+    (tmp_path / "site-packages").mkdir()
+    (tmp_path / "site-packages" / "warm_lib.py").write_text("SCALE = 0.5\n")
+    (tmp_path / "warm_gpu").mkdir()
+    (tmp_path / "warm_gpu" / "__init__.py").write_text("raise RuntimeError('no CUDA device')\n")
+    (tmp_path / "warm_gpu" / "kernels.py").write_text("FUSED = 1\n")
+    (tmp_path / "warm_types.py").write_text("raise RuntimeError('imported for type checkers only')\n")
+    (tmp_path / "warm_agent.py").write_text(AGENT.replace("REDQSAC", "Warm") + '''
+from typing import TYPE_CHECKING
+
+import warm_lib
+
+try:
+    from warm_gpu.kernels import FUSED
+except Exception:
+    FUSED = None
+if TYPE_CHECKING:
+    import warm_types
+
+
+def later():
+    import warm_lazy
+''')
+    (tmp_path / "warm_lazy.py").write_text("SCALE = 0.5\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "site-packages"))
     monkeypatch.syspath_prepend(str(tmp_path))
-    for name in [m for m in sys.modules if m.startswith("dist_")]:
+    for name in [m for m in sys.modules if m.startswith("warm_")]:
         monkeypatch.delitem(sys.modules, name)
-    assert {"dist_agent", "dist_helper"} <= set(agentcode.identity("dist_agent:Mine")["sources"])
-    assert "dist_lib" not in agentcode.identity("dist_agent:Mine")["sources"]
+    assert set(agentcode.identity("warm_agent:Warm")["sources"]) == {"warm_agent", *agentcode.identity("sac")["sources"]}
+    # An import inside a function counts the same before and after it has run: not at all.
+    sys.modules["warm_agent"].later()
+    assert set(agentcode.identity("warm_agent:Warm")["sources"]) == {"warm_agent", *agentcode.identity("sac")["sources"]}
 
 
 # A package that re-exports its agent, as a package's __init__ often does: `reexp_pkg:Scaled` and
