@@ -51,14 +51,15 @@ def check(name: str, task: str = TASK, say: Callable[[str], None] = lambda line:
     """Every property of the agent `name`, in the order of the module's docstring."""
     spec = registry.lookup(name)
     cfg = configuration(name, spec)
-    say(f"shapes: building {name} for {task} with seeds {SEEDS}")
+    shown = registry.reported(name)
+    say(f"shapes: building {shown} for {task} with seeds {SEEDS}")
     results = [shapes(spec, cfg, task)]
     with tempfile.TemporaryDirectory(prefix="harness-check-agent-") as tmp:
         root = Path(tmp)
         trained = {}
         for folder, seeds, stop in (("group", SEEDS, None), ("alone", SEEDS[1:], None), ("resumed", SEEDS, STOP)):
             what = f"stopped at step {stop} and resumed" if stop else "straight through"
-            say(f"training seed{'s' if len(seeds) > 1 else ''} {','.join(map(str, seeds))} of {name} on {task} for "
+            say(f"training seed{'s' if len(seeds) > 1 else ''} {','.join(map(str, seeds))} of {shown} on {task} for "
                 f"{cfg['steps']} steps, {what}")
             trained[folder] = train(root / folder, name, task, seeds, cfg, stop)
         results.append(finite(trained))

@@ -184,6 +184,11 @@ def outside(name: str, cls: object) -> AgentSpec:
     """The spec of an agent class from outside `agents/`, checked against the interface."""
     if not isinstance(cls, type):
         raise UserError(f"agent {name!r} is a {type(cls).__name__}, not a class; {GUIDE}")
+    # A built-in agent's hyperparameters are its spec's, not its class's: one class may be several agents.
+    built_in = [key for key, spec in AGENTS.items() if spec.cls is cls]
+    if built_in:
+        raise UserError(f"agent {name!r} is the class of the built-in agent{'s' if len(built_in) > 1 else ''} "
+                        f"{', '.join(built_in)}: name {'one of them' if len(built_in) > 1 else 'it'}")
     lacks = missing(cls)
     if lacks:
         raise UserError(f"agent {name!r} lacks {', '.join(lacks)} of the agent interface; {GUIDE}")

@@ -71,7 +71,9 @@ def test_an_agent_that_leaves_out_a_part_fails_stop_and_resume_through_the_comma
                                                                                         capsys):
     assert cli_main(monkeypatch, "check-agent", "broken:Forgetful") == 1
     out = capsys.readouterr().out
-    assert "check-agent broken.Forgetful on reacher-easy" in out  # the name its results go under, as typed or not
+    # The name its results go under, however it was typed.
+    assert "check-agent broken.Forgetful on reacher-easy" in out and "of broken.Forgetful on reacher-easy" in out
+    assert "broken:Forgetful" not in out
     rows = [" ".join(line.strip("│ ").split()) for line in out.splitlines() if "│" in line]
     assert [row.split(" │ ")[:2] for row in rows] == [["shapes", "pass"], ["finite", "pass"],
                                                            ["alone and in a group", "pass"],
@@ -102,6 +104,8 @@ def test_an_agent_whose_weights_turn_nan_fails_finite(broken, tmp_path):
 @pytest.mark.parametrize("args, said", [
     (["nomodule:Agent"], "agent 'nomodule:Agent': cannot import nomodule"),
     (["sac", "--task", "walker-rn"], "unknown task 'walker-rn'; did you mean walker-run"),
+    (["agents.sac:SAC"], "agent 'agents.sac:SAC' is the class of the built-in agents sac, sac-fixed: name one of them"),
+    (["agents.td3.TD3"], "agent 'agents.td3.TD3' is the class of the built-in agent td3: name it"),
 ])
 def test_a_name_that_does_not_resolve_is_one_line(monkeypatch, capsys, args, said):
     assert cli_main(monkeypatch, "check-agent", *args) == 2

@@ -154,7 +154,7 @@ def test_a_package_registers_it_through_an_entry_point(tmp_path, monkeypatch, ca
     ("my_sac:Nope", "module my_sac has no 'Nope'"),
     ("my_sac:Param", "lacks act, q_value, update"),  # a class, but not an agent
     ("agents.sac:squashed_log_prob", "is a function, not a class"),
-    ("agents.sac:SAC", "declares no hyperparameters: give it PARAMS"),
+    ("agents.sac:SAC", "is the class of the built-in agents sac, sac-fixed: name one of them"),
     (":SAC", "name an outside agent as module:Class"),
 ])
 def test_a_name_that_does_not_resolve_is_one_line_and_exit_2(name, message, tmp_path, monkeypatch, capsys):
@@ -163,6 +163,16 @@ def test_a_name_that_does_not_resolve_is_one_line_and_exit_2(name, message, tmp_
     assert code == 2 and err.startswith("harness: error:") and err.count("\n") == 1, err
     assert message in err and "Traceback" not in err
     assert not any(tmp_path.iterdir())
+
+
+def test_a_subclass_that_declares_no_hyperparameters_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    """sac.SAC keeps its PARAMS in its module, as `agents` registers it: a subclass restates them."""
+    (tmp_path / "bare_sac.py").write_text('from agents import sac\n\n\nclass Bare(sac.SAC):\n    """SAC"""\n')
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(monkeypatch, "run", "--suite", "smoke", "--agents", "bare_sac:Bare", "--out", str(tmp_path / "r")) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("harness: error: agent 'bare_sac:Bare' declares no hyperparameters: give it PARAMS"), err
+    assert err.count("\n") == 1 and not (tmp_path / "r").exists()
 
 
 # An outside agent with a constraint between two of its keys, as a REDQ-style ensemble has.
