@@ -14,17 +14,22 @@ say which code it was.
 
 import ast
 import hashlib
+import importlib.machinery
 import importlib.util
 import inspect
 import sys
+import sysconfig
 from pathlib import Path
 
 from agents import AGENTS
 from harness import registry
 from harness.untrusted import shown
 
-# Code a version stands for, never hashed: Python's own modules, and torch's.
-NOT_HASHED = frozenset(sys.stdlib_module_names) | {"builtins", "__main__", "torch"}
+# Code a version stands for, never hashed: Python's own (known by where its files lie, so that a
+# helper named like one of its modules is still the user's), and torch's.
+NOT_HASHED = frozenset({"builtins", "__main__", "torch"})
+PYTHON_OWN = frozenset(Path(sysconfig.get_paths()[key]).resolve() for key in ("stdlib", "platstdlib"))
+INSTALLED = frozenset({"site-packages", "dist-packages"})  # the folders pip installs what a version names into
 # The harness's own packages, which the git commit says: an import is never followed into them
 # from another package (the agents' modules a class subclasses are hashed as its bases').
 COMMITTED = frozenset({"agents", "harness"})
@@ -39,43 +44,56 @@ def modules(cls: type) -> list[str]:
     module's own package, every module it imports (read from its source, so that `from mypkg.consts
     import SCALE` and an import inside a function count) or takes a module, class or function from,
     and so on (agents.sac's agents.nets and agents.params); and the packages that hold them, whose
-    `__init__` runs first, without what those import. Never `NOT_HASHED`'s. A module of another
-    installed package that the code imports without subclassing from it is that package's version's
-    to say; one it imports at import time from outside site-packages is followed (`unversioned`)."""
+    `__init__` runs first, without what those import. Never `NOT_HASHED`'s or Python's own. Out of
+    its package, the imports its source spells of files outside site-packages (`unversioned`); one
+    of another installed package is that package's version's to say.
+
+    Every file is found where an import would find it, without running any code, and whether a
+    function has run yet changes nothing: the hash is the same whenever it is taken."""
     found: list[str] = []
     todo = [c.__module__ for c in cls.__mro__]
     while todo:
         name = todo.pop()
-        if name in found or top(name) in NOT_HASHED or path_of(name) is None:
+        path = path_of(name)
+        if name in found or top(name) in NOT_HASHED or path is None or python_own(path):
             continue
         found.append(name)
-        module = sys.modules.get(name)
-        # What runs at import time (the module's own statements, its namespace) may lead out of its
-        # package; an import inside a function only within it, since whether such an import has run
-        # yet would make the hash depend on when it is taken.
-        used = {(u, at_import) for u, at_import in imports(name)}
-        for value in getattr(module, "__dict__", {}).values():
-            used.add((value.__name__ if inspect.ismodule(value) else (
-                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None), True))
-        todo += [u for u, at_import in used
-                 if isinstance(u, str) and (top(u) == top(name) or at_import and unversioned(u))]
+        spelled = imports(name)
+        todo += [u for u in spelled if top(u) != top(name) and unversioned(u)]
+        todo += [u for u in spelled + taken(sys.modules.get(name)) if top(u) == top(name)]
     packages = {".".join(name.split(".")[:i]) for name in found for i in range(1, name.count(".") + 1)}
     return sorted(set(found) | {p for p in packages if path_of(p) is not None})
 
 
+def taken(module: object) -> list[str]:
+    """The modules of the modules, classes and functions in a loaded module's namespace."""
+    out = []
+    for value in list(getattr(module, "__dict__", {}).values()):
+        try:
+            name = value.__name__ if inspect.ismodule(value) else (
+                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None)
+        except Exception:  # an object whose attributes run code of their own (a proxy) is no module
+            continue
+        if isinstance(name, str):
+            out.append(name)
+    return out
+
+
+def python_own(path: str) -> bool:
+    resolved = Path(path).resolve()
+    return any(resolved.is_relative_to(folder) for folder in PYTHON_OWN) and not INSTALLED & set(resolved.parts)
+
+
 def unversioned(module: str) -> bool:
-    """Whether `module` is one the code has imported (a guarded import that failed, or one under
-    `if TYPE_CHECKING:`, is not run here) from a file outside every site-packages folder, where
-    pip installs what a version names, and not one of the harness's own (`COMMITTED`)."""
-    path = getattr(sys.modules.get(module), "__file__", None)
-    return (top(module) not in COMMITTED and isinstance(path, str) and Path(path).is_file()
-            and not {"site-packages", "dist-packages"} & set(Path(path).parts))
+    """Whether `module`'s file lies outside every site-packages folder (a helper beside the agent's,
+    a package installed in editable mode), and is not one of the harness's own (`COMMITTED`)."""
+    path = path_of(module)
+    return top(module) not in COMMITTED and path is not None and not INSTALLED & set(Path(path).parts)
 
 
-def imports(name: str) -> list[tuple[str, bool]]:
+def imports(name: str) -> list[str]:
     """The modules the source of module `name` imports, and `package.name` for each name a
-    `from package import name` takes (a submodule, where it is one), relative imports resolved;
-    each with whether the import runs when the module is imported (not inside a function)."""
+    `from package import name` takes (a submodule, where it is one), relative imports resolved."""
     path = path_of(name)
     try:
         tree = ast.parse(Path(path).read_bytes()) if path else None
@@ -83,36 +101,43 @@ def imports(name: str) -> list[tuple[str, bool]]:
         return []
     package = name if Path(path or "").name == "__init__.py" else name.rpartition(".")[0]
     out = []
-    for node, at_import in statements(tree) if tree else ():
+    for node in ast.walk(tree) if tree else ():
         if isinstance(node, ast.Import):
-            out += [(alias.name, at_import) for alias in node.names]
+            out += [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
             try:
                 base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
             except (ImportError, ValueError):
                 continue
-            out += [(base, at_import), *((f"{base}.{alias.name}", at_import) for alias in node.names)]
+            out += [base, *(f"{base}.{alias.name}" for alias in node.names)]
     return out
 
 
-def statements(node: ast.AST, at_import: bool = True):
-    """Every node under `node`, with whether it runs at import time: not within a function's body."""
-    for child in ast.iter_child_nodes(node):
-        inner = at_import and not isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
-        yield child, inner
-        yield from statements(child, inner)
-
-
 def path_of(module: str) -> str | None:
-    """The file of a module, loaded or not (a `from x import name` whose name is no module has none)."""
+    """The file of a module: the one it was loaded from, else the one an import would load. None
+    for a `from x import name` whose name is no module, a namespace package, a module in a zip."""
     loaded = sys.modules.get(module)
     if loaded is not None:
-        return getattr(loaded, "__file__", None)
+        path = getattr(loaded, "__file__", None)
+    else:
+        spec = find(module)
+        path = spec.origin if spec is not None and spec.has_location else None
+    return path if isinstance(path, str) and Path(path).is_file() else None
+
+
+def find(module: str) -> importlib.machinery.ModuleSpec | None:
+    """The spec an import of `module` would use, found without importing anything:
+    `importlib.util.find_spec` would run the `__init__` of each package above it."""
+    parent = module.rpartition(".")[0]
     try:
-        spec = importlib.util.find_spec(module)
-    except (ImportError, ValueError):
+        if not parent:
+            return importlib.util.find_spec(module)  # a top-level name only asks the finders
+        loaded = sys.modules.get(parent)
+        above = getattr(loaded, "__path__", None) if loaded is not None else getattr(
+            find(parent), "submodule_search_locations", None)
+        return importlib.machinery.PathFinder.find_spec(module, list(above)) if above else None
+    except Exception:  # a finder is other people's code: what it cannot find is no module here
         return None
-    return spec.origin if spec is not None and spec.has_location else None
 
 
 def digest(module: str) -> str | None:

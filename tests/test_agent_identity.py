@@ -222,43 +222,58 @@ class Cold(sac.SAC):
     assert agentcode.difference(code, agentcode.identity("cold_agent:Cold")).startswith("agent code: cold_helper changed")
 
 
-def test_the_code_hashed_holds_no_installed_module_nor_one_the_agent_did_not_import(tmp_path, monkeypatch):
-    """An installed library is its version's to say; a guarded import that failed, or one for type
-    checkers only, ran no code of its module, which is not imported to hash it; an import inside a
-    function may or may not have run when the hash is taken."""
+def test_the_code_hashed_is_found_without_running_any_and_is_the_same_whenever_it_is_taken(tmp_path, monkeypatch):
+    """Every import the source spells, of a file outside site-packages, found where an import would
+    find it without importing it: a guarded import that failed here, one for type checkers only, and
+    one inside a function count before it has run as after, and an installed library does not."""
     from harness import agentcode
 
-    (tmp_path / "site-packages").mkdir()
-    (tmp_path / "site-packages" / "warm_lib.py").write_text("SCALE = 0.5\n")
-    (tmp_path / "warm_gpu").mkdir()
-    (tmp_path / "warm_gpu" / "__init__.py").write_text("raise RuntimeError('no CUDA device')\n")
-    (tmp_path / "warm_gpu" / "kernels.py").write_text("FUSED = 1\n")
-    (tmp_path / "warm_types.py").write_text("raise RuntimeError('imported for type checkers only')\n")
-    (tmp_path / "warm_agent.py").write_text(AGENT.replace("REDQSAC", "Warm") + '''
+    files = {"site-packages/warm_lib.py": "SCALE = 0.5\n",
+             "warm_gpu/__init__.py": "raise RuntimeError('no CUDA device')\n",
+             "warm_gpu/kernels.py": "FUSED = 1\n",
+             "warm_types.py": "raise RuntimeError('imported for type checkers only')\n",
+             "warm_lazy.py": "SCALE = 0.5\n",
+             "warm_cache.py": "_lazy = None\n\n\ndef lazy():\n    global _lazy\n    import warm_lazy\n    _lazy = warm_lazy\n",
+             "warm_pkg/__init__.py": "",
+             "warm_pkg/gpu/__init__.py": "raise RuntimeError('no CUDA device')\n",
+             "warm_pkg/gpu/kernels.py": "FUSED = 1\n",
+             "tabnanny.py": "SCALE = 0.5\n",  # named like a module of Python's own
+             "warm_pkg/agent.py": AGENT.replace("REDQSAC", "Warm") + '''
 from typing import TYPE_CHECKING
 
+import tabnanny
+import warm_cache
 import warm_lib
 
 try:
     from warm_gpu.kernels import FUSED
 except Exception:
     FUSED = None
+try:
+    from warm_pkg.gpu.kernels import FUSED
+except Exception:
+    FUSED = None
 if TYPE_CHECKING:
     import warm_types
-
-
-def later():
-    import warm_lazy
-''')
-    (tmp_path / "warm_lazy.py").write_text("SCALE = 0.5\n")
+'''}
+    for path, source in files.items():
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text(source)
     monkeypatch.syspath_prepend(str(tmp_path / "site-packages"))
     monkeypatch.syspath_prepend(str(tmp_path))
-    for name in [m for m in sys.modules if m.startswith("warm_")]:
+    for name in [m for m in sys.modules if m.startswith("warm_") or m == "tabnanny"]:
         monkeypatch.delitem(sys.modules, name)
-    assert set(agentcode.identity("warm_agent:Warm")["sources"]) == {"warm_agent", *agentcode.identity("sac")["sources"]}
-    # An import inside a function counts the same before and after it has run: not at all.
-    sys.modules["warm_agent"].later()
-    assert set(agentcode.identity("warm_agent:Warm")["sources"]) == {"warm_agent", *agentcode.identity("sac")["sources"]}
+    try:
+        sources = set(agentcode.identity("warm_pkg.agent:Warm")["sources"])
+        assert sources - set(agentcode.identity("sac")["sources"]) == {
+            "warm_pkg", "warm_pkg.agent", "warm_pkg.gpu", "warm_pkg.gpu.kernels", "warm_gpu", "warm_gpu.kernels",
+            "warm_types", "warm_cache", "warm_lazy", "tabnanny"}
+        assert not {"warm_types", "warm_gpu", "warm_lazy", "warm_pkg.gpu"} & set(sys.modules)  # nothing ran to find them
+        sys.modules["warm_cache"].lazy()
+        assert set(agentcode.identity("warm_pkg.agent:Warm")["sources"]) == sources
+    finally:
+        for name in [m for m in sys.modules if m.startswith("warm_") or m == "tabnanny"]:
+            del sys.modules[name]
 
 
 # A package that re-exports its agent, as a package's __init__ often does: `reexp_pkg:Scaled` and
