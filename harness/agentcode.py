@@ -16,7 +16,6 @@ import ast
 import hashlib
 import importlib.machinery
 import importlib.util
-import inspect
 import sys
 import sysconfig
 from pathlib import Path
@@ -41,15 +40,16 @@ def top(module: str) -> str:
 
 def modules(cls: type) -> list[str]:
     """The modules `cls` is made of: those of the class and of its bases, then, in each such
-    module's own package, every module it imports (read from its source, so that `from mypkg.consts
-    import SCALE` and an import inside a function count) or takes a module, class or function from,
-    and so on (agents.sac's agents.nets and agents.params); and the packages that hold them, whose
-    `__init__` runs first, without what those import. Never `NOT_HASHED`'s or Python's own. Out of
-    its package, the imports its source spells of files outside site-packages (`unversioned`); one
-    of another installed package is that package's version's to say.
+    module's own package, every module its source imports (so that `from mypkg.consts import SCALE`
+    and an import inside a function count), and so on (agents.sac's agents.nets and agents.params);
+    and the packages that hold them, whose `__init__` runs first, and what those import, but for
+    `agents`. Never `NOT_HASHED`'s or Python's own. Out of its package, the imports its source
+    spells of files outside site-packages (`unversioned`); one of another installed package is that
+    package's version's to say.
 
-    Every file is found where an import would find it, without running any code, and whether a
-    function has run yet changes nothing: the hash is the same whenever it is taken."""
+    Every file is found where an import would find it, without running any code, and from the
+    source alone: whether a function has run yet changes nothing, so the hash is the same whenever
+    it is taken."""
     found: list[str] = []
     todo = [c.__module__ for c in cls.__mro__]
     while todo:
@@ -60,23 +60,12 @@ def modules(cls: type) -> list[str]:
         found.append(name)
         spelled = imports(name)
         todo += [u for u in spelled if top(u) != top(name) and unversioned(u)]
-        todo += [u for u in spelled + taken(sys.modules.get(name)) if top(u) == top(name)]
+        todo += [u for u in spelled if top(u) == top(name)]
+        if top(name) not in COMMITTED:  # a package's __init__ runs first, and may change what its modules do
+            todo += [".".join(name.split(".")[:i]) for i in range(1, name.count(".") + 1)]
+    # agents/__init__.py imports every built-in agent: its own imports are not an agent's code.
     packages = {".".join(name.split(".")[:i]) for name in found for i in range(1, name.count(".") + 1)}
     return sorted(set(found) | {p for p in packages if path_of(p) is not None})
-
-
-def taken(module: object) -> list[str]:
-    """The modules of the modules, classes and functions in a loaded module's namespace."""
-    out = []
-    for value in list(getattr(module, "__dict__", {}).values()):
-        try:
-            name = value.__name__ if inspect.ismodule(value) else (
-                value.__module__ if inspect.isclass(value) or inspect.isfunction(value) else None)
-        except Exception:  # an object whose attributes run code of their own (a proxy) is no module
-            continue
-        if isinstance(name, str):
-            out.append(name)
-    return out
 
 
 def python_own(path: str) -> bool:
@@ -118,7 +107,10 @@ def path_of(module: str) -> str | None:
     for a `from x import name` whose name is no module, a namespace package, a module in a zip."""
     loaded = sys.modules.get(module)
     if loaded is not None:
-        path = getattr(loaded, "__file__", None)
+        try:  # read as stored: a lazily loaded module, or an object in its place, runs code on getattr
+            path = object.__getattribute__(loaded, "__dict__").get("__file__")
+        except Exception:
+            path = None
     else:
         spec = find(module)
         path = spec.origin if spec is not None and spec.has_location else None
@@ -143,7 +135,10 @@ def find(module: str) -> importlib.machinery.ModuleSpec | None:
 def digest(module: str) -> str | None:
     """sha256 of the module's file, or None for a module without one (a namespace package)."""
     path = path_of(module)
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest() if path else None
+    except OSError:  # a file this user cannot read: its module has no source to hash
+        return None
 
 
 def identity(name: str) -> dict:

@@ -234,7 +234,13 @@ def test_the_code_hashed_is_found_without_running_any_and_is_the_same_whenever_i
              "warm_types.py": "raise RuntimeError('imported for type checkers only')\n",
              "warm_lazy.py": "SCALE = 0.5\n",
              "warm_cache.py": "_lazy = None\n\n\ndef lazy():\n    global _lazy\n    import warm_lazy\n    _lazy = warm_lazy\n",
-             "warm_pkg/__init__.py": "",
+             "warm_dyn.py": "SCALE = 0.5\n",
+             "warm_import.py": "import importlib\n\n_dyn = None\n\n\ndef dyn():\n    global _dyn\n"
+                               "    _dyn = importlib.import_module('warm_dyn')\n",
+             "warm_settings.py": "import sys\n\n\nclass Settings:\n    def __getattr__(self, name):\n"
+                                 "        raise KeyError(name)\n\n\nsys.modules[__name__] = Settings()\n",
+             "warm_pkg/__init__.py": "from . import patch\n",  # runs before its agent, and may patch it
+             "warm_pkg/patch.py": "SCALE = 0.5\n",
              "warm_pkg/gpu/__init__.py": "raise RuntimeError('no CUDA device')\n",
              "warm_pkg/gpu/kernels.py": "FUSED = 1\n",
              "tabnanny.py": "SCALE = 0.5\n",  # named like a module of Python's own
@@ -243,7 +249,9 @@ from typing import TYPE_CHECKING
 
 import tabnanny
 import warm_cache
+import warm_import
 import warm_lib
+import warm_settings
 
 try:
     from warm_gpu.kernels import FUSED
@@ -263,13 +271,14 @@ if TYPE_CHECKING:
     monkeypatch.syspath_prepend(str(tmp_path))
     for name in [m for m in sys.modules if m.startswith("warm_") or m == "tabnanny"]:
         monkeypatch.delitem(sys.modules, name)
-    try:
+    try:  # an object in place of its module (warm_settings) reads as no file, and raises nothing
         sources = set(agentcode.identity("warm_pkg.agent:Warm")["sources"])
         assert sources - set(agentcode.identity("sac")["sources"]) == {
-            "warm_pkg", "warm_pkg.agent", "warm_pkg.gpu", "warm_pkg.gpu.kernels", "warm_gpu", "warm_gpu.kernels",
-            "warm_types", "warm_cache", "warm_lazy", "tabnanny"}
+            "warm_pkg", "warm_pkg.agent", "warm_pkg.patch", "warm_pkg.gpu", "warm_pkg.gpu.kernels", "warm_gpu",
+            "warm_gpu.kernels", "warm_types", "warm_cache", "warm_lazy", "warm_import", "tabnanny"}
         assert not {"warm_types", "warm_gpu", "warm_lazy", "warm_pkg.gpu"} & set(sys.modules)  # nothing ran to find them
         sys.modules["warm_cache"].lazy()
+        sys.modules["warm_import"].dyn()  # an import the source does not spell, kept in a global
         assert set(agentcode.identity("warm_pkg.agent:Warm")["sources"]) == sources
     finally:
         for name in [m for m in sys.modules if m.startswith("warm_") or m == "tabnanny"]:
