@@ -21,7 +21,7 @@ import sysconfig
 from pathlib import Path
 
 from agents import AGENTS
-from harness import registry
+from harness import registry, workdir
 from harness.untrusted import shown
 
 # Code a version stands for, never hashed: Python's own (known by where its files lie, so that a
@@ -76,8 +76,8 @@ def python_own(path: str) -> bool:
 def unversioned(module: str) -> bool:
     """Whether `module`'s file lies outside every site-packages folder (a helper beside the agent's,
     a package installed in editable mode), and is not one of the harness's own (`COMMITTED`)."""
-    path = path_of(module)
-    return top(module) not in COMMITTED and path is not None and not INSTALLED & set(Path(path).parts)
+    path = path_of(module)  # resolved: a package linked into site-packages from its source is the source's
+    return top(module) not in COMMITTED and path is not None and not INSTALLED & set(Path(path).resolve().parts)
 
 
 def imports(name: str) -> list[str]:
@@ -93,6 +93,8 @@ def imports(name: str) -> list[str]:
     for node in ast.walk(tree) if tree else ():
         if isinstance(node, ast.Import):
             out += [alias.name for alias in node.names]
+        elif isinstance(node, ast.Call) and literal_import(node):
+            out.append(node.args[0].value)
         elif isinstance(node, ast.ImportFrom):
             try:
                 base = importlib.util.resolve_name("." * node.level + (node.module or ""), package)
@@ -102,15 +104,29 @@ def imports(name: str) -> list[str]:
     return out
 
 
+def literal_import(call: ast.Call) -> bool:
+    """Whether `call` is `importlib.import_module("name")` or `__import__("name")` of a name spelled out."""
+    func = call.func
+    called = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else None
+    return (called in ("import_module", "__import__") and bool(call.args) and isinstance(call.args[0], ast.Constant)
+            and isinstance(call.args[0].value, str) and not call.args[0].value.startswith("."))
+
+
+def stored(module: object, attribute: str) -> object:
+    """A loaded module's attribute as stored, running no code: a lazily loaded module, a module's
+    `__getattr__` or an object in its place would run some on getattr."""
+    try:
+        return object.__getattribute__(module, "__dict__").get(attribute)
+    except Exception:
+        return None
+
+
 def path_of(module: str) -> str | None:
     """The file of a module: the one it was loaded from, else the one an import would load. None
     for a `from x import name` whose name is no module, a namespace package, a module in a zip."""
     loaded = sys.modules.get(module)
     if loaded is not None:
-        try:  # read as stored: a lazily loaded module, or an object in its place, runs code on getattr
-            path = object.__getattribute__(loaded, "__dict__").get("__file__")
-        except Exception:
-            path = None
+        path = stored(loaded, "__file__")
     else:
         spec = find(module)
         path = spec.origin if spec is not None and spec.has_location else None
@@ -122,10 +138,12 @@ def find(module: str) -> importlib.machinery.ModuleSpec | None:
     `importlib.util.find_spec` would run the `__init__` of each package above it."""
     parent = module.rpartition(".")[0]
     try:
-        if not parent:
-            return importlib.util.find_spec(module)  # a top-level name only asks the finders
+        if not parent:  # a top-level name only asks the finders, and the working directory searched
+            searched = workdir.searched()  # whether or not the user has named it yet
+            return importlib.util.find_spec(module) or (
+                importlib.machinery.PathFinder.find_spec(module, [searched[0]]) if searched else None)
         loaded = sys.modules.get(parent)
-        above = getattr(loaded, "__path__", None) if loaded is not None else getattr(
+        above = stored(loaded, "__path__") if loaded is not None else getattr(
             find(parent), "submodule_search_locations", None)
         return importlib.machinery.PathFinder.find_spec(module, list(above)) if above else None
     except Exception:  # a finder is other people's code: what it cannot find is no module here

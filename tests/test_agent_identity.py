@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from conftest import cli_main
-from harness import registry, store
+from harness import registry, store, workdir
 
 CLASS, DOTTED, REGISTERED = "redq_sac:REDQSAC", "redq_sac.REDQSAC", "redq-sac"
 TASK = "cartpole-swingup"
@@ -236,7 +236,13 @@ def test_the_code_hashed_is_found_without_running_any_and_is_the_same_whenever_i
              "warm_cache.py": "_lazy = None\n\n\ndef lazy():\n    global _lazy\n    import warm_lazy\n    _lazy = warm_lazy\n",
              "warm_dyn.py": "SCALE = 0.5\n",
              "warm_import.py": "import importlib\n\n_dyn = None\n\n\ndef dyn():\n    global _dyn\n"
-                               "    _dyn = importlib.import_module('warm_dyn')\n",
+                               "    _dyn = importlib.import_module('warm_' + 'dyn')\n\n\n"
+                               "def literal():\n    return __import__('warm_literal')\n",
+             "warm_literal.py": "SCALE = 0.5\n",
+             "warm_getattr.py": "CALLED = []\n\n\ndef __getattr__(name):\n    CALLED.append(name)\n"
+                                "    raise AttributeError(name)\n",
+             "src/warm_linked/__init__.py": "SCALE = 0.5\n",  # installed as a link to its source
+             "cwd/warm_student.py": "SCALE = 0.5\n",  # the working directory's, found named or not
              "warm_settings.py": "import sys\n\n\nclass Settings:\n    def __getattr__(self, name):\n"
                                  "        raise KeyError(name)\n\n\nsys.modules[__name__] = Settings()\n",
              "warm_pkg/__init__.py": "from . import patch\n",  # runs before its agent, and may patch it
@@ -249,8 +255,10 @@ from typing import TYPE_CHECKING
 
 import tabnanny
 import warm_cache
+import warm_getattr
 import warm_import
 import warm_lib
+import warm_linked
 import warm_settings
 
 try:
@@ -262,21 +270,31 @@ try:
 except Exception:
     FUSED = None
 if TYPE_CHECKING:
+    import warm_student
     import warm_types
+
+
+def later():
+    from warm_getattr import later_name
 '''}
     for path, source in files.items():
         (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / path).write_text(source)
+    (tmp_path / "site-packages" / "warm_linked").symlink_to(tmp_path / "src" / "warm_linked")
     monkeypatch.syspath_prepend(str(tmp_path / "site-packages"))
     monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(sys, "meta_path", list(sys.meta_path))
+    workdir.search(str(tmp_path / "cwd"))
     for name in [m for m in sys.modules if m.startswith("warm_") or m == "tabnanny"]:
         monkeypatch.delitem(sys.modules, name)
     try:  # an object in place of its module (warm_settings) reads as no file, and raises nothing
         sources = set(agentcode.identity("warm_pkg.agent:Warm")["sources"])
         assert sources - set(agentcode.identity("sac")["sources"]) == {
             "warm_pkg", "warm_pkg.agent", "warm_pkg.patch", "warm_pkg.gpu", "warm_pkg.gpu.kernels", "warm_gpu",
-            "warm_gpu.kernels", "warm_types", "warm_cache", "warm_lazy", "warm_import", "tabnanny"}
-        assert not {"warm_types", "warm_gpu", "warm_lazy", "warm_pkg.gpu"} & set(sys.modules)  # nothing ran to find them
+            "warm_gpu.kernels", "warm_types", "warm_cache", "warm_lazy", "warm_import", "warm_literal", "warm_getattr",
+            "warm_linked", "warm_student", "tabnanny"}
+        assert not {"warm_types", "warm_gpu", "warm_lazy", "warm_pkg.gpu", "warm_literal"} & set(sys.modules)  # nothing ran
+        assert sys.modules["warm_getattr"].CALLED == []
         sys.modules["warm_cache"].lazy()
         sys.modules["warm_import"].dyn()  # an import the source does not spell, kept in a global
         assert set(agentcode.identity("warm_pkg.agent:Warm")["sources"]) == sources
