@@ -58,39 +58,49 @@ def modules(cls: type) -> list[str]:
         if name in found or top(name) in NOT_HASHED or path is None or python_own(path):
             continue
         found.append(name)
-        spelled = imports(name)
+        spelled = imports(name, path)
         todo += [u for u in spelled if top(u) != top(name) and unversioned(u)]
         todo += [u for u in spelled if top(u) == top(name)]
         if top(name) not in COMMITTED:  # a package's __init__ runs first, and may change what its modules do
-            todo += [".".join(name.split(".")[:i]) for i in range(1, name.count(".") + 1)]
+            todo += parents(name)
     # agents/__init__.py imports every built-in agent: its own imports are not an agent's code.
-    packages = {".".join(name.split(".")[:i]) for name in found for i in range(1, name.count(".") + 1)}
+    packages = {p for name in found for p in parents(name)}
     return sorted(set(found) | {p for p in packages if path_of(p) is not None})
+
+
+def parents(module: str) -> list[str]:
+    """The packages above `module`: 'a.b.c' -> ['a', 'a.b']."""
+    return [".".join(module.split(".")[:i]) for i in range(1, module.count(".") + 1)]
+
+
+def installed(path: str) -> bool:
+    """Whether the file lies in a site-packages folder, resolved: a package linked into one from its
+    source is the source's."""
+    return bool(INSTALLED & set(Path(path).resolve().parts))
 
 
 def python_own(path: str) -> bool:
     resolved = Path(path).resolve()
-    return any(resolved.is_relative_to(folder) for folder in PYTHON_OWN) and not INSTALLED & set(resolved.parts)
+    return any(resolved.is_relative_to(folder) for folder in PYTHON_OWN) and not installed(path)
 
 
 def unversioned(module: str) -> bool:
     """Whether `module`'s file lies outside every site-packages folder (a helper beside the agent's,
     a package installed in editable mode), and is not one of the harness's own (`COMMITTED`)."""
-    path = path_of(module)  # resolved: a package linked into site-packages from its source is the source's
-    return top(module) not in COMMITTED and path is not None and not INSTALLED & set(Path(path).resolve().parts)
+    path = path_of(module)
+    return top(module) not in COMMITTED and path is not None and not installed(path)
 
 
-def imports(name: str) -> list[str]:
-    """The modules the source of module `name` imports, and `package.name` for each name a
-    `from package import name` takes (a submodule, where it is one), relative imports resolved."""
-    path = path_of(name)
+def imports(name: str, path: str) -> list[str]:
+    """The modules the source of module `name`, at `path`, imports, and `package.name` for each name
+    a `from package import name` takes (a submodule, where it is one), relative imports resolved."""
     try:
-        tree = ast.parse(Path(path).read_bytes()) if path else None
+        tree = ast.parse(Path(path).read_bytes())
     except (OSError, SyntaxError, ValueError):
         return []
-    package = name if Path(path or "").name == "__init__.py" else name.rpartition(".")[0]
+    package = name if Path(path).name == "__init__.py" else name.rpartition(".")[0]
     out = []
-    for node in ast.walk(tree) if tree else ():
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             out += [alias.name for alias in node.names]
         elif isinstance(node, ast.Call) and literal_import(node):
